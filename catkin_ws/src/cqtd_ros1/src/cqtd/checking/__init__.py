@@ -1,0 +1,1 @@
+"""The independent plan checker of SPEC section 5."""

@@ -1,0 +1,1 @@
+"""File formats: task files (SPEC section 3) and plan files (SPEC section 4)."""

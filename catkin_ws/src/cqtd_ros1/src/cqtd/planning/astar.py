@@ -1,0 +1,381 @@
+"""``astar``: search over the team configuration (the paper's expert and its A* baseline).
+
+The search runs over the lattice of ``planning.cspace`` -- payload centre (x, y) on a grid
+of ~``step_m``, payload yaw psi in ``yaw_bins`` directions (directed: robot 1's mount to robot
+2's), and the formation (robots facing across the payload axis, SIDE_BY_SIDE, or along it,
+IN_LINE). Moves: translate in 16 directions; rotate the payload one yaw bin about its centre
+(the robots' headings turn along); turn both robots in place by +-90 deg (formation switch;
+the ball joints leave headings free). Edge cost = the move's minimum time under both robots'
+anisotropic limits (``team.timing``) + ``length_weight`` x payload path length; the
+heuristic is the admissible straight-line time, inflated by ``heuristic_weight``.
+
+The start and goal poses are joined to nearby vertices by short segments; the finished path
+is checked with ``check_segments`` -- the very function the plan checker applies -- and a
+segment that fails is blocked and the search repeated, so a returned plan is valid by SPEC
+section 5 as written.
+"""
+
+import heapq
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional, Set, Tuple
+
+import numpy as np
+
+from cqtd.angles import angle_diff
+from cqtd.calibration import TeamGeometry
+from cqtd.io.task_file import Task
+from cqtd.planning.base import Plan, PlanResult
+from cqtd.planning.cspace import FORMATION_OFFSET, LatticeCSpace, build_cspace
+from cqtd.team.constraints import check_segments, describe, evaluate_states
+from cqtd.team.kinematics import mounts_from_payload
+from cqtd.team.timing import parametrise, segment_min_times
+from cqtd.terrain.elevation_map import ElevationMap
+
+#: Translations in lattice steps: the 8 neighbours and the 8 knight moves.
+_TRANSLATIONS = ([(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if (dx, dy) != (0, 0)]
+                 + [(1, 2), (2, 1), (-1, 2), (-2, 1), (1, -2), (2, -1), (-1, -2), (-2, -1)])
+#: Every move: (dx, dy, yaw-bin change, quarter turns of the robots).
+MOVES = ([(dx, dy, 0, 0) for dx, dy in _TRANSLATIONS]
+         + [(0, 0, 1, 0), (0, 0, -1, 0), (0, 0, 0, 1), (0, 0, 0, -1)])
+
+
+@dataclass(frozen=True)
+class AStarConfig:
+    """Search settings (documented in ``config/planner.yaml``).
+
+    Attributes:
+        step_m: lattice spacing of the payload centre, m; rounded to whole map cells.
+        yaw_bins: payload yaw directions over 360 deg (a rotation move turns 360 / yaw_bins;
+            SPEC 5.1 allows about 20 deg per segment, so >= 18).
+        heuristic_weight: weighted-A* inflation (1 = optimal on the lattice).
+        length_weight: cost per metre of payload path, s/m, added to the travel time.
+        goal_tolerance_m: the search stops this close to the goal xy, m (< 0.20).
+        goal_yaw_tolerance_deg: and this close to the goal yaw when it has one, deg (< 15).
+        max_repairs: searches repeated after blocking segments that fail the exact check.
+    """
+
+    step_m: float = 0.1
+    yaw_bins: int = 24
+    heuristic_weight: float = 1.3
+    length_weight: float = 0.2
+    goal_tolerance_m: float = 0.15
+    goal_yaw_tolerance_deg: float = 10.0
+    max_repairs: int = 20
+
+
+class AStarPlanner:
+    """Weighted A* over (x, y, psi, formation); see the module docstring."""
+
+    name = "astar"
+
+    def __init__(self, geometry: TeamGeometry, config: AStarConfig = AStarConfig(),
+                 clock: Callable[[], float] = time.perf_counter):
+        if not 0.0 < config.goal_tolerance_m < 0.2 or config.yaw_bins < 18:
+            raise ValueError("astar: goal_tolerance_m must be in (0, 0.2) and yaw_bins >= 18 "
+                             "(a segment may turn the payload by about 20 deg at most)")
+        self.geom = geometry
+        self.cfg = config
+        self.clock = clock
+        self._cache: Tuple[Optional[ElevationMap], Optional[LatticeCSpace]] = (None, None)
+
+    def cspace(self, emap: ElevationMap) -> LatticeCSpace:
+        """The lattice C-space of ``emap`` (kept for the next task on the same map)."""
+        if self._cache[0] is not emap:
+            self._cache = (emap, build_cspace(emap, self.geom, self.cfg.step_m,
+                                              self.cfg.yaw_bins))
+        return self._cache[1]  # type: ignore[return-value]
+
+    # ------------------------------------------------------------------ API
+    def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
+        t0 = self.clock()
+        try:
+            plan, info = self._plan(emap, task, t0 + time_budget_s)
+        except _Failure as fail:
+            return PlanResult(False, None, self.clock() - t0, str(fail), fail.info)
+        return PlanResult(True, plan, self.clock() - t0, "", info)
+
+    def _plan(self, emap: ElevationMap, task: Task, deadline: float):
+        geom = self.geom
+        start_xy = mounts_from_payload(np.array([task.start[:2]]), np.array([task.start[2]]),
+                                       geom.mount_distance)
+        start_yaw = np.array([task.start_headings], dtype=np.float64)
+        first = evaluate_states(emap, geom, start_xy, start_yaw)
+        if first.violations[0]:
+            raise _Failure("start in collision: %s" % describe(int(first.violations[0])))
+        if not emap.contains(task.goal[0], task.goal[1]):
+            raise _Failure("goal (%.2f, %.2f) is off the map" % task.goal[:2])
+        cs = self.cspace(emap)
+        search = _Search(self, emap, cs, task, start_xy[0], start_yaw[0], deadline)
+        blocked: Set[Tuple[int, int]] = set()
+        for attempt in range(self.cfg.max_repairs + 1):
+            chain = search.run(blocked)
+            xy, yaw, edges = search.path(chain)
+            masks = check_segments(emap, geom, xy[:-1], yaw[:-1], xy[1:], yaw[1:]).violations
+            bad = [edges[i] for i in np.nonzero(masks)[0]]
+            if not bad:
+                xy, yaw = shortcut_translations(emap, geom, xy, yaw)
+                xy, yaw = self._snap_to_goal(emap, task, xy, yaw)
+                times = parametrise(xy, yaw, geom.velocity_limits)
+                return Plan(times, xy, yaw), {"expansions": search.expansions,
+                                               "repairs": attempt, "states": len(times)}
+            if any(e is None for e in bad):
+                # A start connector failed: forbid that start vertex and search again.
+                search.forbid_start(chain[0][0])
+            blocked.update(e for e in bad if e is not None)
+        raise _Failure("no valid path after %d repairs" % self.cfg.max_repairs,
+                       {"expansions": search.expansions})
+
+    def _snap_to_goal(self, emap, task, xy, yaw):
+        """Append one last segment onto the exact goal pose when it is valid."""
+        gx, gy, gyaw = task.goal
+        d = xy[-1, 1] - xy[-1, 0]
+        cur_yaw = math.atan2(d[1], d[0])
+        dyaw = float(angle_diff(gyaw, cur_yaw)) if task.goal_has_yaw else 0.0
+        c = xy[-1].mean(axis=0)
+        if math.hypot(gx - c[0], gy - c[1]) < 1e-6 and abs(dyaw) < 1e-9:
+            return xy, yaw
+        goal_xy = mounts_from_payload(np.array([[gx, gy]]), np.array([cur_yaw + dyaw]),
+                                      self.geom.mount_distance)
+        goal_yaw = (yaw[-1] + dyaw)[None]
+        if check_segments(emap, self.geom, xy[-1:], yaw[-1:], goal_xy, goal_yaw).violations[0]:
+            return xy, yaw
+        return np.concatenate([xy, goal_xy]), np.concatenate([yaw, goal_yaw])
+
+
+class _Search:
+    """One task's weighted A* over a ``LatticeCSpace``; states are flat vertex indices."""
+
+    def __init__(self, planner: AStarPlanner, emap: ElevationMap, cs: LatticeCSpace,
+                 task: Task, start_xy: np.ndarray, start_yaw: np.ndarray, deadline: float):
+        self.p, self.emap, self.cs, self.task = planner, emap, cs, task
+        self.geom, self.cfg = planner.geom, planner.cfg
+        self.deadline = deadline
+        self.start_xy, self.start_yaw = start_xy, start_yaw
+        B, _, ny, nx = cs.valid.shape
+        self.B, self.ny, self.nx = B, ny, nx
+        self.plane = ny * nx
+        self.valid = cs.valid.tobytes()
+        self.turnable = cs.turnable.tobytes()
+        self.expansions = 0
+        self._forbidden: Set[int] = set()
+        self._move_cost = self._move_costs()
+        self._starts = self._start_vertices()
+        if not self._starts:
+            raise _Failure("no lattice vertex near the start can be reached: the start is "
+                           "too close to obstacles for the search lattice")
+
+    # state = ((b * 2 + m) * ny + jy) * nx + jx
+    def decode(self, s: int) -> Tuple[int, int, int, int]:
+        bm, rest = divmod(s, self.plane)
+        jy, jx = divmod(rest, self.nx)
+        b, m = divmod(bm, 2)
+        return b, m, jy, jx
+
+    def encode(self, b: int, m: int, jy: int, jx: int) -> int:
+        return ((b * 2 + m) * self.ny + jy) * self.nx + jx
+
+    def robots(self, b: int, m: int, jy: int, jx: int):
+        """Robots' xy [2, 2] and canonical headings [2] at a vertex."""
+        cx, cy = self.cs.center(jx, jy)
+        psi = float(self.cs.yaw(b))
+        xy = mounts_from_payload(np.array([[cx, cy]]), np.array([psi]),
+                                 self.geom.mount_distance)[0]
+        h = psi + FORMATION_OFFSET[m]
+        return xy, np.array([h, h])
+
+    def _move_costs(self) -> np.ndarray:
+        """Cost [B, 2, len(MOVES)] of each move from each yaw bin and formation."""
+        cs, geom = self.cs, self.geom
+        costs = np.zeros((self.B, 2, len(MOVES)))
+        for b in range(self.B):
+            for m in (0, 1):
+                xy0, yaw0 = self.robots(b, m, 0, 0)
+                for k, (dx, dy, db, q) in enumerate(MOVES):
+                    xy1 = mounts_from_payload(
+                        np.array([cs.center(dx, dy)]), np.array([cs.yaw(b + db)]),
+                        geom.mount_distance)[0]
+                    yaw1 = yaw0 + cs.yaw(db) + 0.5 * math.pi * q
+                    tau = segment_min_times(xy0[None], yaw0[None], xy1[None], yaw1[None],
+                                            geom.velocity_limits)[0]
+                    costs[b, m, k] = tau + self.cfg.length_weight * cs.step_m * math.hypot(dx, dy)
+        return costs
+
+    def _start_vertices(self) -> Dict[int, Tuple[float, List[np.ndarray], List[np.ndarray]]]:
+        """Vertices joined to the exact start: (cost, connector xys, connector yaws)."""
+        cs, geom, task = self.cs, self.geom, self.task
+        fx = (task.start[0] - cs.origin[0]) / cs.step_m
+        fy = (task.start[1] - cs.origin[1]) / cs.step_m
+        fb = task.start[2] / (2.0 * math.pi / self.B)
+        out = {}
+        for jx in (math.floor(fx), math.floor(fx) + 1):
+            for jy in (math.floor(fy), math.floor(fy) + 1):
+                for b in (math.floor(fb), math.floor(fb) + 1):
+                    if not (0 <= jx < self.nx and 0 <= jy < self.ny):
+                        continue
+                    bb = b % self.B
+                    for m in (0, 1):
+                        s = self.encode(bb, m, jy, jx)
+                        if not self.valid[s]:
+                            continue
+                        xy_v, _ = self.robots(bb, m, jy, jx)
+                        dpsi = float(angle_diff(cs.yaw(bb), task.start[2]))
+                        # 1) move the payload onto the vertex, headings carried along;
+                        # 2) turn both robots onto the formation's line.
+                        yaw_a = self.start_yaw + dpsi
+                        line = float(cs.yaw(bb)) + FORMATION_OFFSET[m]
+                        yaw_b = _nearest_line(yaw_a, line)
+                        xys = [self.start_xy, xy_v, xy_v]
+                        yaws = [self.start_yaw, yaw_a, yaw_b]
+                        arr_xy, arr_yaw = np.array(xys), np.array(yaws)
+                        masks = check_segments(self.emap, geom, arr_xy[:-1], arr_yaw[:-1],
+                                               arr_xy[1:], arr_yaw[1:]).violations
+                        if masks.any():
+                            continue
+                        cost = float(parametrise(arr_xy, arr_yaw, geom.velocity_limits)[-1])
+                        if s not in out or cost < out[s][0]:
+                            out[s] = (cost, xys, yaws)
+        return out
+
+    def forbid_start(self, s: int) -> None:
+        self._forbidden.add(s)
+
+    def run(self, blocked: Set[Tuple[int, int]]) -> List[Tuple[int, int]]:
+        """Weighted A* from the start vertices: the chain of (vertex, move into it; -1 for
+        the first) to the goal."""
+        cs, cfg, task = self.cs, self.cfg, self.task
+        gx, gy, gyaw = task.goal
+        has_yaw = task.goal_has_yaw
+        B, nx, ny, plane = self.B, self.nx, self.ny, self.plane
+        step = cs.step_m
+        ox, oy = cs.origin
+        vmax = self.geom.max_speed
+        w, lw = cfg.heuristic_weight, cfg.length_weight
+        bin_yaw = 2.0 * math.pi / B
+        rot_time = bin_yaw / float(np.min(self.geom.velocity_limits[:, 2]))
+        tol, yaw_tol = cfg.goal_tolerance_m, math.radians(cfg.goal_yaw_tolerance_deg)
+        valid, turnable, costs = self.valid, self.turnable, self._move_cost.tolist()
+        moves = MOVES
+        clock, deadline = self.p.clock, self.deadline
+
+        def h(b, jy, jx):
+            d = math.hypot(ox + jx * step - gx, oy + jy * step - gy)
+            v = d / vmax + lw * d
+            if has_yaw:
+                v += math.floor(abs(float(angle_diff(b * bin_yaw, gyaw))) / bin_yaw) * rot_time
+            return w * v
+
+        g: Dict[int, float] = {}
+        parent: Dict[int, Tuple[int, int]] = {}   # state -> (previous state, move index)
+        heap: List[Tuple[float, float, int, int, int]] = []
+        for s, (c, _, _) in self._starts.items():
+            if s in self._forbidden:
+                continue
+            b, m, jy, jx = self.decode(s)
+            g[s] = c
+            heapq.heappush(heap, (c + h(b, jy, jx), c, s, -1, -1))
+        closed = set()
+        while heap:
+            _, gs, s, frm, via = heapq.heappop(heap)
+            if s in closed:
+                continue
+            closed.add(s)
+            if frm >= 0:
+                parent[s] = (frm, via)
+            self.expansions += 1
+            if self.expansions % 256 == 0 and clock() > deadline:
+                raise _Failure("time budget exceeded after %d expansions" % self.expansions,
+                               {"expansions": self.expansions})
+            b, m, jy, jx = self.decode(s)
+            cx, cy = ox + jx * step, oy + jy * step
+            if math.hypot(cx - gx, cy - gy) <= tol and (
+                    not has_yaw or abs(float(angle_diff(b * bin_yaw, gyaw))) <= yaw_tol):
+                chain = [(s, -1)]
+                while chain[-1][0] in parent:
+                    prev, k = parent[chain[-1][0]]
+                    chain[-1] = (chain[-1][0], k)
+                    chain.append((prev, -1))
+                return chain[::-1]
+            row = costs[b][m]
+            for k, (dx, dy, db, q) in enumerate(moves):
+                njx, njy = jx + dx, jy + dy
+                if not (0 <= njx < nx and 0 <= njy < ny):
+                    continue
+                nb = (b + db) % B
+                nm = m if q == 0 else 1 - m
+                if q != 0 and not turnable[b * plane + jy * nx + jx]:
+                    continue
+                ns = ((nb * 2 + nm) * ny + njy) * nx + njx
+                if not valid[ns] or ns in closed or (s, k) in blocked:
+                    continue
+                gn = gs + row[k]
+                if gn < g.get(ns, math.inf):
+                    g[ns] = gn
+                    heapq.heappush(heap, (gn + h(nb, njy, njx), gn, ns, s, k))
+        raise _Failure("no path: the search lattice was exhausted (%d expansions)"
+                       % self.expansions, {"expansions": self.expansions, "exhausted": True})
+
+    def path(self, chain: List[Tuple[int, int]]):
+        """Robots' xy [L, 2, 2], actual headings [L, 2], and the (state, move) of each segment
+        (None for the start connector's segments)."""
+        _, xys, yaws = self._starts[chain[0][0]]
+        xy = list(xys)
+        yaw = list(yaws)
+        edges: List[Optional[Tuple[int, int]]] = [None] * (len(xys) - 1)
+        head = yaws[-1].copy()
+        for (prev, _), (s, k) in zip(chain[:-1], chain[1:]):
+            b, m, jy, jx = self.decode(s)
+            _, _, db, q = MOVES[k]
+            head = head + db * (2.0 * math.pi / self.B) + 0.5 * math.pi * q
+            xy.append(self.robots(b, m, jy, jx)[0])
+            yaw.append(head.copy())
+            edges.append((prev, k))
+        # Drop repeated states (a connector of zero length).
+        keep = [0] + [i for i in range(1, len(xy))
+                      if np.abs(xy[i] - xy[i - 1]).max() > 1e-12
+                      or np.abs(yaw[i] - yaw[i - 1]).max() > 1e-12]
+        return (np.array([xy[i] for i in keep]), np.array([yaw[i] for i in keep]),
+                [edges[i - 1] for i in keep[1:]])
+
+
+def shortcut_translations(emap: ElevationMap, geom: TeamGeometry, xy: np.ndarray,
+                          yaw: np.ndarray):
+    """Replace runs of pure translations (headings fixed) by the longest straight segments
+    that pass ``check_segments``. A merged translation is never slower nor longer than the
+    moves it replaces (body-frame displacements add up), so this only removes lattice
+    zig-zags. Returns the new (xy [L', 2, 2], yaw [L', 2])."""
+    keep = [0]
+    i, n = 0, len(xy)
+    while i < n - 1:
+        j = i
+        while j + 1 < n and np.abs(yaw[j + 1] - yaw[i]).max() < 1e-12:
+            j += 1
+        if j == i:                      # not a translation: keep the next state as it is
+            i += 1
+            keep.append(i)
+            continue
+        while i < j:                    # farthest valid straight segment from i within the run
+            lo, hi = i + 1, j
+            while lo < hi:
+                mid = (lo + hi + 1) // 2
+                ok = check_segments(emap, geom, xy[i:i + 1], yaw[i:i + 1], xy[mid:mid + 1],
+                                    yaw[mid:mid + 1]).violations[0] == 0
+                lo, hi = (mid, hi) if ok else (lo, mid - 1)
+            i = lo
+            keep.append(i)
+    return xy[keep], yaw[keep]
+
+
+def _nearest_line(headings: np.ndarray, line_yaw: float) -> np.ndarray:
+    """Each heading turned the short way onto the line at ``line_yaw`` (facing either way)."""
+    headings = np.asarray(headings, dtype=np.float64)
+    d = angle_diff(line_yaw, headings)
+    d = (d + 0.5 * math.pi) % math.pi - 0.5 * math.pi
+    return headings + d
+
+
+class _Failure(Exception):
+    def __init__(self, message: str, info: Optional[dict] = None):
+        super().__init__(message)
+        self.info = info or {}

@@ -1,0 +1,1 @@
+"""Elevation maps and the terrain/task generator."""

@@ -1,0 +1,222 @@
+"""The elevation map H: (x, y) -> z of SPEC section 3.
+
+``elevation[iy, ix]`` is the cell whose centre is at
+``(origin[0] + ix * resolution, origin[1] + iy * resolution)`` in the ``map`` frame (m);
+NaN marks an unknown cell. The map covers the cells' squares: x from
+``origin[0] - res/2`` to ``origin[0] + (nx - 1/2) res``, and the same for y.
+"""
+
+from dataclasses import dataclass
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+
+
+class MapError(ValueError):
+    """A malformed elevation map (shape, resolution, origin, layout)."""
+
+
+@dataclass(frozen=True)
+class ElevationMap:
+    """An elevation grid in the map frame.
+
+    Attributes:
+        elevation: float32 [ny, nx], metres, NaN = unknown.
+        resolution: metres per cell, > 0.
+        origin: float64 [2], map-frame (x, y) of the centre of cell [0, 0], metres.
+    """
+
+    elevation: np.ndarray
+    resolution: float
+    origin: np.ndarray
+
+    def __post_init__(self) -> None:
+        elev = np.asarray(self.elevation, dtype=np.float32)
+        if elev.ndim != 2 or elev.shape[0] < 2 or elev.shape[1] < 2:
+            raise MapError("elevation must be a 2-D array of at least 2 x 2 cells, got shape %s"
+                           % (np.shape(self.elevation),))
+        if np.isinf(elev).any():
+            raise MapError("elevation holds infinite values (use NaN for unknown cells)")
+        try:
+            res = float(self.resolution)
+        except (TypeError, ValueError) as err:
+            raise MapError("resolution must be a number, got %r" % (self.resolution,)) from err
+        if not np.isfinite(res) or res <= 0.0:
+            raise MapError("resolution must be a positive number of metres, got %r" % (res,))
+        origin = np.asarray(self.origin, dtype=np.float64).reshape(-1)
+        if origin.shape != (2,) or not np.isfinite(origin).all():
+            raise MapError("origin must be two finite numbers (x, y), got %r" % (self.origin,))
+        elev.setflags(write=False)
+        origin.setflags(write=False)
+        object.__setattr__(self, "elevation", elev)
+        object.__setattr__(self, "resolution", res)
+        object.__setattr__(self, "origin", origin)
+
+    # ----------------------------------------------------------------- layout
+    @property
+    def shape(self) -> Tuple[int, int]:
+        """(ny, nx)."""
+        return self.elevation.shape  # type: ignore[return-value]
+
+    @property
+    def extent(self) -> Tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of the area the cells cover, metres."""
+        ny, nx = self.shape
+        h = 0.5 * self.resolution
+        return (self.origin[0] - h, self.origin[0] + (nx - 0.5) * self.resolution,
+                self.origin[1] - h, self.origin[1] + (ny - 0.5) * self.resolution)
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """True where (x, y) (m, any matching shapes) lies on the map's area."""
+        x0, x1, y0, y1 = self.extent
+        x = np.asarray(x)
+        y = np.asarray(y)
+        return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+
+    def cell_index(self, x: np.ndarray, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Continuous cell coordinates (ix, iy) of points (m); cell centres are integers."""
+        return ((np.asarray(x) - self.origin[0]) / self.resolution,
+                (np.asarray(y) - self.origin[1]) / self.resolution)
+
+    def cell_centers(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Map-frame x [nx] and y [ny] of the cell centres, metres."""
+        ny, nx = self.shape
+        return (self.origin[0] + self.resolution * np.arange(nx),
+                self.origin[1] + self.resolution * np.arange(ny))
+
+    # ---------------------------------------------------------------- heights
+    def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear elevation at points (m) -> metres, same shape as the inputs.
+
+        Between the outermost cell centres and the map's edge the nearest edge values are
+        used; off the map, or where any of the four cells used is unknown, the result is NaN.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        ny, nx = self.shape
+        fx, fy = self.cell_index(x, y)
+        fx_c = np.clip(fx, 0.0, nx - 1.0)
+        fy_c = np.clip(fy, 0.0, ny - 1.0)
+        ix0 = np.minimum(np.floor(fx_c).astype(np.int64), nx - 2)
+        iy0 = np.minimum(np.floor(fy_c).astype(np.int64), ny - 2)
+        tx = fx_c - ix0
+        ty = fy_c - iy0
+        e = self.elevation
+        h = ((1 - tx) * (1 - ty) * e[iy0, ix0] + tx * (1 - ty) * e[iy0, ix0 + 1]
+             + (1 - tx) * ty * e[iy0 + 1, ix0] + tx * ty * e[iy0 + 1, ix0 + 1])
+        return np.where(self.contains(x, y), h, np.nan)
+
+    def cells_in_rectangles(self, cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray,
+                            x_lo: np.ndarray, x_hi: np.ndarray, half_width: float
+                            ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Cells whose centres lie inside rotated rectangles, for N rectangles at once.
+
+        Rectangle k spans local x in [x_lo[k], x_hi[k]] (m, along its heading yaw[k], rad) and
+        local |y| <= half_width (m) around its reference point (cx[k], cy[k]) (m).
+
+        Returns ``(heights, local_x, inside, leaves_map)``: the K candidate cells' heights
+        [N, K] (m, NaN off the map), their local x [N, K] (m), which lie inside [N, K] (bool),
+        and whether each rectangle reaches outside the map's area [N] (bool).
+        """
+        cx = np.asarray(cx, dtype=np.float64).reshape(-1)
+        cy = np.asarray(cy, dtype=np.float64).reshape(-1)
+        yaw = np.asarray(yaw, dtype=np.float64).reshape(-1)
+        lo = np.broadcast_to(np.asarray(x_lo, dtype=np.float64), cx.shape)
+        hi = np.broadcast_to(np.asarray(x_hi, dtype=np.float64), cx.shape)
+        res = self.resolution
+        # Candidate stencil: every cell whose centre can be inside, around the rectangle's middle.
+        mid = 0.5 * (lo + hi)
+        radius = float(np.max(np.hypot(0.5 * (hi - lo), half_width))) if cx.size else 0.0
+        r = int(np.ceil(radius / res)) + 1
+        off = np.arange(-r, r + 1)
+        ox, oy = np.meshgrid(off, off)
+        ox = ox.reshape(-1)
+        oy = oy.reshape(-1)
+        c, s = np.cos(yaw), np.sin(yaw)
+        fx, fy = self.cell_index(cx + c * mid, cy + s * mid)
+        ix = np.rint(fx).astype(np.int64)[:, None] + ox[None, :]
+        iy = np.rint(fy).astype(np.int64)[:, None] + oy[None, :]
+        px = self.origin[0] + ix * res - cx[:, None]
+        py = self.origin[1] + iy * res - cy[:, None]
+        lx = c[:, None] * px + s[:, None] * py
+        ly = -s[:, None] * px + c[:, None] * py
+        eps = 1e-9
+        inside = ((lx >= lo[:, None] - eps) & (lx <= hi[:, None] + eps)
+                  & (np.abs(ly) <= half_width + eps))
+        ny, nx = self.shape
+        on_map = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        heights = self.elevation[np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)].astype(np.float64)
+        heights[~on_map] = np.nan
+        # The rectangle leaves the map when one of its corners does (the map area is convex).
+        kxl = np.stack([lo, hi, hi, lo], axis=1)
+        kyl = np.array([-half_width, -half_width, half_width, half_width])[None, :]
+        kx = cx[:, None] + c[:, None] * kxl - s[:, None] * kyl
+        ky = cy[:, None] + s[:, None] * kxl + c[:, None] * kyl
+        leaves = ~self.contains(kx, ky).all(axis=1)
+        return heights, lx, inside, leaves
+
+    # ------------------------------------------------------------ conversions
+    def resampled(self, resolution: float, origin: Sequence[float],
+                  shape: Tuple[int, int]) -> "ElevationMap":
+        """The map bilinearly resampled onto another grid (NaN where unknown or off the map).
+
+        Args:
+            resolution: the new grid's metres per cell.
+            origin: map-frame (x, y) of the new grid's cell [0, 0] centre, m.
+            shape: (ny, nx) of the new grid.
+        """
+        ny, nx = shape
+        xs = origin[0] + resolution * np.arange(nx)
+        ys = origin[1] + resolution * np.arange(ny)
+        gx, gy = np.meshgrid(xs, ys)
+        return ElevationMap(self.height_at(gx, gy).astype(np.float32), resolution, origin)
+
+    def window(self, center: Sequence[float], size: Tuple[float, float],
+               resolution: Optional[float] = None) -> "ElevationMap":
+        """A square-celled window of ``size`` (m, (x, y)) centred at ``center`` (m)."""
+        res = self.resolution if resolution is None else float(resolution)
+        nx = max(2, int(round(size[0] / res)))
+        ny = max(2, int(round(size[1] / res)))
+        origin = (center[0] - 0.5 * (nx - 1) * res, center[1] - 0.5 * (ny - 1) * res)
+        return self.resampled(res, origin, (ny, nx))
+
+    @classmethod
+    def from_grid_map(cls, data: Sequence[float], size: Tuple[int, int], resolution: float,
+                      center: Sequence[float], start_index: Tuple[int, int] = (0, 0),
+                      row_major: bool = False) -> "ElevationMap":
+        """Build a map from one grid_map layer (``grid_map_msgs/GridMap`` layout).
+
+        grid_map stores a layer as a matrix of ``size = (rows, cols)`` where row index i runs
+        along -x and column index j along -y from the map's (+x, +y) corner, serialised
+        column-major (``layout.dim[0].label == "column_index"``) unless ``row_major``; the
+        matrix is a circular buffer starting at ``start_index`` (outer/inner start index).
+
+        Args:
+            data: the layer's ``Float32MultiArray.data``, rows * cols values.
+            size: (rows, cols) = cells along x and along y.
+            resolution: m per cell.
+            center: map-frame (x, y) of the grid map's centre (``info.pose.position``), m.
+        """
+        rows, cols = int(size[0]), int(size[1])
+        flat = np.asarray(data, dtype=np.float32).reshape(-1)
+        if rows < 2 or cols < 2 or flat.size != rows * cols:
+            raise MapError("grid map layer has %d values, expected rows x cols = %d x %d"
+                           % (flat.size, rows, cols))
+        if row_major:
+            mat = flat.reshape(rows, cols)
+        else:
+            mat = flat.reshape(cols, rows).T
+        mat = np.roll(mat, shift=(-int(start_index[0]), -int(start_index[1])), axis=(0, 1))
+        elevation = mat[::-1, ::-1].T  # [iy, ix] with ix along +x, iy along +y
+        res = float(resolution)
+        origin = (center[0] - 0.5 * rows * res + 0.5 * res,
+                  center[1] - 0.5 * cols * res + 0.5 * res)
+        return cls(np.ascontiguousarray(elevation), res, origin)
+
+    def to_grid_map(self) -> Tuple[np.ndarray, Tuple[int, int], Tuple[float, float]]:
+        """The inverse of ``from_grid_map``: (column-major data, (rows, cols), centre)."""
+        ny, nx = self.shape
+        mat = self.elevation.T[::-1, ::-1]  # [i, j]: i along -x, j along -y
+        data = np.ascontiguousarray(mat.T).reshape(-1)
+        x0, x1, y0, y1 = self.extent
+        return data, (nx, ny), (0.5 * (x0 + x1), 0.5 * (y0 + y1))

@@ -1,0 +1,402 @@
+"""Random terrains and transport tasks (paper section IV): Perlin-noise ground plus the obstacles
+the paper's scenarios need, and start/goal payload poses on either side of them.
+
+A map is ``size_m`` square on the ``map`` frame's [0, size]^2 (cell [0, 0] centred at (res/2,
+res/2) unless the config says otherwise). Every map has a *travel axis* (yaw phi, through a
+point near the map's centre); along it, s is the distance along the axis and l the lateral
+offset (positive to the left). Scenario obstacles are *barriers*: tall walls across the whole
+map, perpendicular to the axis at some s, with one gate:
+
+* ``"alley"``: a gate 0.55-1.2 m wide (less than the team's 1.50 m side-by-side width), lined
+  by corridor walls along the axis: only passable with the robots in line;
+* ``"straddle"``: a gate wide enough for the side-by-side team, with a low log (0.15-0.32 m,
+  too tall for a robot's 0.12 m step, low enough for the payload's 0.39 m) lying along the
+  axis in the middle of it: walked through side-by-side with the log passing under the payload
+  between the robots (or, more slowly, in line along one of the side lanes);
+* ``"straddle+alley"``: one barrier of each kind, 3.5-4.5 m apart;
+* ``"open"``: no barrier.
+
+A log *along* the travel direction is the only low obstacle a side-by-side team can straddle:
+one lying across the path would have to be stepped over by both robots. Every map also gets
+rocks (tall blobs), ramps (plateaus with <= 10 deg sides) and small unknown (NaN) patches, kept
+out of the gates' surroundings. Tasks start on one side of every barrier and end on the other.
+"""
+
+import math
+import os
+from dataclasses import dataclass
+from typing import List, Optional, Tuple
+
+import numpy as np
+
+from cqtd.calibration import TeamGeometry, default_geometry
+from cqtd.io.task_file import Task, default_start_headings, save_tasks
+from cqtd.team.constraints import evaluate_states
+from cqtd.team.kinematics import closed_chain_robots
+from cqtd.terrain.elevation_map import ElevationMap
+from cqtd.terrain.noise import fractal_noise
+from cqtd.terrain.obstacles import (Barrier, Obstacle, TerrainLayout, draw_barrier, draw_ramp,
+                                    draw_rock, gate_keepout)
+
+SCENARIOS = ("straddle", "alley", "straddle+alley", "open")
+
+Range = Tuple[float, float]
+
+
+class TerrainGenerationError(RuntimeError):
+    """The generator could not place what a config asks for (e.g. no valid start/goal)."""
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """Everything the generator draws from, in SI units. ``(lo, hi)`` pairs are uniform ranges
+    drawn once per map (per obstacle where the field says so); counts are inclusive integer
+    ranges.
+
+    Ground: hills (fractal Perlin noise) plus fine roughness; defaults keep the ground's slope
+    under about 0.25 so that the 0.12 m step rule holds over a 0.65 m footprint almost anywhere.
+    """
+
+    size_m: float = 16.0                     # m, map side (square map)
+    resolution: float = 0.1                  # m per cell
+    origin: Optional[Tuple[float, float]] = None  # m, centre of cell [0, 0]; None = (res/2, res/2)
+    # --- ground
+    hill_amplitude_m: Range = (0.4, 0.8)     # m, heights span +-amplitude (per map)
+    hill_wavelength_m: float = 8.0           # m, lattice spacing of the coarsest hill octave
+    hill_octaves: int = 2
+    hill_persistence: float = 0.35           # weight ratio between hill octaves
+    roughness_amplitude_m: float = 0.015     # m, +- fine roughness (<= 0.02 keeps steps safe)
+    roughness_wavelength_m: float = 0.8      # m
+    roughness_octaves: int = 2
+    # --- scenario mix: (label, weight) pairs, normalised; labels from SCENARIOS
+    scenario_mix: Tuple[Tuple[str, float], ...] = (
+        ("straddle", 0.3), ("alley", 0.3), ("straddle+alley", 0.2), ("open", 0.2))
+    # --- barriers (tall walls across the map with one gate each)
+    wall_height_m: Range = (0.8, 1.5)        # m above the local ground
+    wall_thickness_m: Range = (0.3, 0.5)     # m
+    barrier_offset_m: float = 1.0            # m, |s| of a lone barrier from the axis centre, at most
+    barrier_spacing_m: Range = (3.5, 4.5)    # m, between the two barriers of "straddle+alley"
+    gate_edge_clearance_m: float = 3.0       # m, least wall length beside a gate to the map edge
+    alley_width_m: Range = (0.55, 1.2)       # m, free width (< 1.50 m side-by-side width)
+    alley_length_m: Range = (1.5, 3.0)       # m, corridor walls' length along the axis
+    straddle_gate_width_m: Range = (1.8, 2.4)  # m, free width of a straddle gate (> 1.50 m)
+    log_height_m: Range = (0.15, 0.32)       # m above the local ground (> 0.12 step, < 0.39)
+    log_width_m: Range = (0.2, 0.6)          # m, across the axis (< 0.90 m between footprints)
+    log_length_m: Range = (1.5, 3.0)         # m, along the axis
+    gate_keepout_m: float = 2.0              # m around a gate kept free of rocks/ramps/NaN
+    # --- clutter (every scenario)
+    rock_count: Tuple[int, int] = (2, 6)
+    rock_radius_m: Range = (0.3, 0.8)        # m, per rock
+    rock_height_m: Range = (0.5, 1.2)        # m, per rock
+    ramp_count: Tuple[int, int] = (0, 2)
+    ramp_size_m: Range = (2.0, 4.0)          # m, each side of the plateau's footprint
+    ramp_height_m: Range = (0.15, 0.5)       # m, plateau height
+    ramp_slope_deg: Range = (4.0, 10.0)      # deg, side slope (<= 10)
+    unknown_patch_count: Tuple[int, int] = (0, 3)
+    unknown_patch_radius_m: Range = (0.15, 0.4)  # m
+    # --- tasks
+    start_goal_distance_m: Range = (8.0, 14.0)  # m, payload centre to payload centre
+    edge_margin_m: float = 1.2               # m, payload centre to the map's edge, at least
+    approach_clearance_m: float = 1.0        # m, start/goal to a barrier's features along s
+    start_yaw_noise_deg: float = 10.0        # deg, +- around "side-by-side facing the goal"
+    free_goal_yaw_probability: float = 0.5   # share of goals with psi = NaN (any yaw)
+    candidates_per_round: int = 1024         # start/goal candidates drawn per sampling round
+    max_sampling_rounds: int = 40
+
+    def __post_init__(self) -> None:
+        ranges = [f for f in self.__dataclass_fields__ if isinstance(getattr(self, f), tuple)
+                  and len(getattr(self, f)) == 2 and f not in ("scenario_mix", "origin")]
+        for name in ranges:
+            lo, hi = getattr(self, name)
+            if not (lo <= hi and lo >= 0):
+                raise ValueError("TerrainConfig.%s must be a range 0 <= lo <= hi, got %r"
+                                 % (name, getattr(self, name)))
+        if not (self.size_m > 0 and 0 < self.resolution < self.size_m / 4):
+            raise ValueError("TerrainConfig: need size_m > 0 and 0 < resolution < size_m / 4")
+        for label, weight in self.scenario_mix:
+            if label not in SCENARIOS or weight < 0:
+                raise ValueError("TerrainConfig.scenario_mix: unknown label %r or negative weight"
+                                 " (labels: %s)" % (label, ", ".join(SCENARIOS)))
+        if sum(w for _, w in self.scenario_mix) <= 0:
+            raise ValueError("TerrainConfig.scenario_mix: weights must not all be zero")
+        if not 0.0 <= self.free_goal_yaw_probability <= 1.0:
+            raise ValueError("TerrainConfig.free_goal_yaw_probability must be in [0, 1]")
+        if self.alley_width_m[1] >= 1.5 or self.straddle_gate_width_m[0] <= 1.5:
+            raise ValueError("TerrainConfig: alleys must be narrower and straddle gates wider "
+                             "than the team's 1.50 m side-by-side width")
+
+    @property
+    def grid_origin(self) -> Tuple[float, float]:
+        """Centre of cell [0, 0], m."""
+        if self.origin is not None:
+            return (float(self.origin[0]), float(self.origin[1]))
+        return (0.5 * self.resolution, 0.5 * self.resolution)
+
+    @property
+    def cells(self) -> int:
+        """Cells per side."""
+        return int(round(self.size_m / self.resolution))
+
+
+def _streams(seed: int, n: int) -> List[np.random.Generator]:
+    """n independent generators derived from one seed (ground, layout, clutter, tasks)."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(n)]
+
+
+def _u(rng: np.random.Generator, r: Range) -> float:
+    return float(rng.uniform(r[0], r[1]))
+
+
+def _choose_scenario(rng: np.random.Generator, config: TerrainConfig) -> str:
+    labels = [lab for lab, _ in config.scenario_mix]
+    w = np.array([wt for _, wt in config.scenario_mix], dtype=np.float64)
+    return labels[int(rng.choice(len(labels), p=w / w.sum()))]
+
+
+def _plan_barriers(rng: np.random.Generator, config: TerrainConfig, scenario: str,
+                   center: np.ndarray, yaw: float) -> Tuple[Barrier, ...]:
+    """Where the scenario's barriers cross the travel axis, with their gates' sizes."""
+    kinds = {"alley": ["alley"], "straddle": ["straddle"], "open": [],
+             "straddle+alley": ["straddle", "alley"]}[scenario]
+    if len(kinds) == 2:
+        rng.shuffle(kinds)
+        mid = rng.uniform(-0.5, 0.5)
+        half = 0.5 * _u(rng, config.barrier_spacing_m)
+        offsets = [mid - half, mid + half]
+    else:
+        offsets = [rng.uniform(-1.0, 1.0) * config.barrier_offset_m for _ in kinds]
+    u = np.array([math.cos(yaw), math.sin(yaw)])
+    v = np.array([-u[1], u[0]])
+    barriers = []
+    for kind, s in zip(kinds, offsets):
+        chord = _line_chord(center + s * u, v, config)
+        lo, hi = chord[0] + config.gate_edge_clearance_m, chord[1] - config.gate_edge_clearance_m
+        lat = rng.uniform(lo, hi) if hi > lo else 0.5 * (lo + hi)
+        if kind == "alley":
+            width, depth = _u(rng, config.alley_width_m), _u(rng, config.alley_length_m)
+            low_w = low_h = 0.0
+        else:
+            width, depth = _u(rng, config.straddle_gate_width_m), _u(rng, config.log_length_m)
+            low_w, low_h = _u(rng, config.log_width_m), _u(rng, config.log_height_m)
+        gate = center + s * u + lat * v
+        barriers.append(Barrier(kind=kind, offset=float(s), lateral=float(lat), chord=chord,
+                                gate_center=(float(gate[0]), float(gate[1])),
+                                gate_width=width, depth=depth,
+                                wall_height=_u(rng, config.wall_height_m),
+                                wall_thickness=_u(rng, config.wall_thickness_m),
+                                log_width=low_w, log_height=low_h))
+    return tuple(barriers)
+
+
+def _line_chord(point: np.ndarray, direction: np.ndarray, config: TerrainConfig) -> Range:
+    """The parameter interval [lo, hi] of point + t * direction inside the map's square."""
+    x0, y0 = np.array(config.grid_origin) - 0.5 * config.resolution
+    box = ((x0, x0 + config.size_m), (y0, y0 + config.size_m))
+    lo, hi = -np.inf, np.inf
+    for k in range(2):
+        if abs(direction[k]) < 1e-12:
+            continue
+        t = sorted(((box[k][0] - point[k]) / direction[k], (box[k][1] - point[k]) / direction[k]))
+        lo, hi = max(lo, t[0]), min(hi, t[1])
+    return float(lo), float(hi)
+
+
+def _free_spot(rng: np.random.Generator, layout_keepout, config: TerrainConfig, radius: float,
+               near: Optional[np.ndarray] = None, tries: int = 30) -> Optional[np.ndarray]:
+    """A random centre (m) whose disc of ``radius`` avoids every keep-out; None if none found."""
+    lo = np.array(config.grid_origin) - 0.5 * config.resolution
+    for _ in range(tries):
+        if near is not None:
+            p = near + rng.uniform(-1.5, 1.5, size=2)
+        else:
+            p = lo + rng.uniform(0.0, config.size_m, size=2)
+        if not layout_keepout(p, radius):
+            return p
+    return None
+
+
+def _build(seed: int, config: TerrainConfig, scenario: Optional[str]
+           ) -> Tuple[ElevationMap, TerrainLayout, np.random.Generator]:
+    """The map, its layout, and the (untouched) task stream for ``seed``."""
+    ground_rng, layout_rng, clutter_rng, task_rng = _streams(seed, 4)
+    n = config.cells
+    res = config.resolution
+    shape = (n, n)
+    # Ground: hills + roughness (fractal Perlin noise), then ramps on top.
+    amplitude = _u(ground_rng, config.hill_amplitude_m)
+    ground = amplitude * fractal_noise(shape, config.hill_wavelength_m, res, config.hill_octaves,
+                                       config.hill_persistence, ground_rng)
+    smooth = ground.copy()
+    ground += config.roughness_amplitude_m * fractal_noise(
+        shape, config.roughness_wavelength_m, res, config.roughness_octaves, 0.5, ground_rng)
+
+    drawn = _choose_scenario(layout_rng, config)
+    scenario = drawn if scenario is None else scenario
+    if scenario not in SCENARIOS:
+        raise ValueError("unknown scenario %r (choose from %s)" % (scenario, ", ".join(SCENARIOS)))
+    half = 0.5 * config.size_m
+    center = np.array(config.grid_origin) - 0.5 * res + half + layout_rng.uniform(-1.0, 1.0, 2)
+    yaw = float(layout_rng.uniform(-math.pi, math.pi))
+    barriers = _plan_barriers(layout_rng, config, scenario, center, yaw)
+    ox, oy = config.grid_origin
+    gx, gy = np.meshgrid(ox + res * np.arange(n), oy + res * np.arange(n))
+
+    def keepout(p: np.ndarray, radius: float) -> bool:
+        return any(gate_keepout(b, yaw, p, radius + config.gate_keepout_m) for b in barriers)
+
+    obstacles: List[Obstacle] = []
+    rng = clutter_rng
+    for _ in range(int(rng.integers(config.ramp_count[0], config.ramp_count[1] + 1))):
+        size = (_u(rng, config.ramp_size_m), _u(rng, config.ramp_size_m))
+        p = _free_spot(rng, keepout, config, 0.5 * math.hypot(*size))
+        if p is not None:
+            obstacles.append(draw_ramp(ground, smooth, gx, gy, p, float(rng.uniform(-math.pi,
+                                       math.pi)), size, _u(rng, config.ramp_height_m),
+                                       math.radians(_u(rng, config.ramp_slope_deg))))
+    elevation = ground.copy()
+    for b in barriers:
+        obstacles.extend(draw_barrier(elevation, ground, smooth, gx, gy, b, yaw))
+    for k in range(int(rng.integers(config.rock_count[0], config.rock_count[1] + 1))):
+        radius = _u(rng, config.rock_radius_m)
+        near = center if (scenario == "open" and k == 0) else None
+        p = _free_spot(rng, keepout, config, radius, near=near)
+        if p is not None:
+            obstacles.append(draw_rock(elevation, ground, gx, gy, p, radius,
+                                       _u(rng, config.rock_height_m), rng))
+    for _ in range(int(rng.integers(config.unknown_patch_count[0],
+                                    config.unknown_patch_count[1] + 1))):
+        radius = _u(rng, config.unknown_patch_radius_m)
+        p = _free_spot(rng, keepout, config, radius)
+        if p is not None:
+            elevation[np.hypot(gx - p[0], gy - p[1]) <= radius] = np.nan
+            obstacles.append(Obstacle("unknown", (float(p[0]), float(p[1])), 0.0,
+                                      2 * radius, 2 * radius, 0.0))
+    emap = ElevationMap(elevation.astype(np.float32), res, config.grid_origin)
+    layout = TerrainLayout(scenario=scenario, travel_yaw=yaw,
+                           axis_center=(float(center[0]), float(center[1])),
+                           barriers=barriers, obstacles=tuple(obstacles))
+    return emap, layout, task_rng
+
+
+def generate_terrain(seed: int, config: Optional[TerrainConfig] = None,
+                     scenario: Optional[str] = None
+                     ) -> Tuple[ElevationMap, str, TerrainLayout]:
+    """One random map: ``(map, scenario label, layout)``, deterministic from ``seed``.
+
+    Args:
+        seed: any non-negative int; the same seed and config give the identical map.
+        config: the generator's settings (default ``TerrainConfig()``).
+        scenario: force a scenario label (one of ``SCENARIOS``) instead of drawing it from
+            ``config.scenario_mix``; the rest of the map is drawn from the seed as usual.
+    Returns:
+        the ``ElevationMap`` (float32 [n, n], m, NaN unknown), the scenario label, and the
+        ``TerrainLayout`` describing the travel axis, barriers and every obstacle placed.
+    """
+    emap, layout, _ = _build(seed, config or TerrainConfig(), scenario)
+    return emap, layout.scenario, layout
+
+
+def generate_tasks(seed: int, config: Optional[TerrainConfig] = None, n_tasks: int = 10,
+                   scenario: Optional[str] = None, geometry: Optional[TeamGeometry] = None
+                   ) -> Tuple[ElevationMap, List[Task]]:
+    """One map (as ``generate_terrain(seed, config, scenario)``) and ``n_tasks`` tasks on it.
+
+    Each task's start and goal payload poses are ``start_goal_distance_m`` apart, at least
+    ``edge_margin_m`` inside the map, on opposite sides of every barrier, and valid by SPEC
+    section 2 (``evaluate_states``): the start side-by-side (both robots facing psi + pi/2),
+    the goal side-by-side or in line. Tasks carry the map's scenario label.
+
+    Raises:
+        TerrainGenerationError: no ``n_tasks`` valid tasks within ``max_sampling_rounds``.
+    """
+    config = config or TerrainConfig()
+    geom = geometry or default_geometry()
+    emap, layout, rng = _build(seed, config, scenario)
+    tasks: List[Task] = []
+    for _ in range(config.max_sampling_rounds):
+        for start, goal in _sample_pairs(rng, emap, geom, layout, config):
+            if len(tasks) == n_tasks:
+                return emap, tasks
+            tasks.append(Task(start=start, goal=goal, start_headings=default_start_headings(
+                start[2]), index=len(tasks), scenario=layout.scenario))
+        if len(tasks) == n_tasks:
+            return emap, tasks
+    raise TerrainGenerationError(
+        "seed %d (%s): found only %d of %d valid start/goal pairs in %d rounds; loosen "
+        "start_goal_distance_m, edge_margin_m or approach_clearance_m"
+        % (seed, layout.scenario, len(tasks), n_tasks, config.max_sampling_rounds))
+
+
+def _sample_pairs(rng: np.random.Generator, emap: ElevationMap, geom: TeamGeometry,
+                  layout: TerrainLayout, config: TerrainConfig):
+    """One round of candidates; yields valid ((x, y, psi) start, (x, y, psi|nan) goal) pairs."""
+    m = config.candidates_per_round
+    lo = np.array(config.grid_origin) - 0.5 * config.resolution + config.edge_margin_m
+    span = config.size_m - 2.0 * config.edge_margin_m
+    a = lo + rng.uniform(0.0, span, size=(m, 2))
+    b = lo + rng.uniform(0.0, span, size=(m, 2))
+    if layout.barriers:
+        u = np.array([math.cos(layout.travel_yaw), math.sin(layout.travel_yaw)])
+        first = min(bar.offset - bar.half_band for bar in layout.barriers)
+        last = max(bar.offset + bar.half_band for bar in layout.barriers)
+        sa = (a - np.array(layout.axis_center)) @ u
+        sb = (b - np.array(layout.axis_center)) @ u
+        keep = (sa < first - config.approach_clearance_m) & \
+            (sb > last + config.approach_clearance_m)
+        a, b = a[keep], b[keep]
+        swap = rng.random(len(a)) < 0.5            # travel either way across the barriers
+        a[swap], b[swap] = b[swap].copy(), a[swap].copy()
+    d = np.linalg.norm(b - a, axis=1)
+    keep = (d >= config.start_goal_distance_m[0]) & (d <= config.start_goal_distance_m[1])
+    a, b = a[keep], b[keep]
+    k = len(a)
+    if k == 0:
+        return
+    heading = np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0])
+    noise = math.radians(config.start_yaw_noise_deg)
+    psi_start = heading - 0.5 * math.pi + rng.uniform(-noise, noise, size=k)
+    free = rng.random(k) < config.free_goal_yaw_probability
+    psi_goal = np.where(free, np.nan, rng.uniform(-math.pi, math.pi, size=k))
+    psi_check = np.where(free, heading - 0.5 * math.pi, psi_goal)
+    ok = _valid(emap, geom, a, psi_start, psi_start + 0.5 * math.pi)
+    ok &= _valid(emap, geom, b, psi_check, psi_check + 0.5 * math.pi) | \
+        _valid(emap, geom, b, psi_check, psi_check)
+    for i in np.nonzero(ok)[0]:
+        start = (float(a[i, 0]), float(a[i, 1]), float(_wrap(psi_start[i])))
+        goal = (float(b[i, 0]), float(b[i, 1]),
+                float("nan") if free[i] else float(_wrap(psi_goal[i])))
+        yield start, goal
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _valid(emap: ElevationMap, geom: TeamGeometry, xy: np.ndarray, psi: np.ndarray,
+           heading: np.ndarray) -> np.ndarray:
+    """[K] bool: payload at ``xy`` [K, 2] (m), yaw ``psi`` [K], both robots facing ``heading``."""
+    robots = closed_chain_robots(emap, geom, xy, psi)
+    return evaluate_states(emap, geom, robots, np.stack([heading, heading], axis=1)).valid
+
+
+def generate_task_file(path: str, seed: int, n_tasks: int,
+                       config: Optional[TerrainConfig] = None) -> List[Task]:
+    """Generate one map with ``n_tasks`` tasks and write it to ``path`` (SPEC section 3)."""
+    emap, tasks = generate_tasks(seed, config, n_tasks)
+    save_tasks(path, emap, tasks)
+    return tasks
+
+
+def generate_task_files(out_dir: str, first_seed: int, n_maps: int, tasks_per_map: int,
+                        config: Optional[TerrainConfig] = None) -> List[str]:
+    """Write maps for seeds first_seed .. first_seed + n_maps - 1 as ``out_dir/map_<seed>.npz``.
+
+    Returns the files' paths, in seed order.
+    """
+    os.makedirs(out_dir, exist_ok=True)
+    paths = []
+    for seed in range(int(first_seed), int(first_seed) + int(n_maps)):
+        path = os.path.join(out_dir, "map_%d.npz" % seed)
+        generate_task_file(path, seed, tasks_per_map, config)
+        paths.append(path)
+    return paths
