@@ -13,7 +13,7 @@ map, perpendicular to the axis at some s, with one gate:
   too tall for a robot's 0.12 m step, low enough for the payload's 0.39 m) lying along the
   axis in the middle of it: walked through side-by-side with the log passing under the payload
   between the robots (or, more slowly, in line along one of the side lanes);
-* ``"straddle+alley"``: one barrier of each kind, 3.5-4.5 m apart;
+* ``"straddle+alley"``: one barrier of each kind, 2-3 m of free ground between them;
 * ``"open"``: no barrier.
 
 A log *along* the travel direction is the only low obstacle a side-by-side team can straddle:
@@ -24,7 +24,7 @@ out of the gates' surroundings. Tasks start on one side of every barrier and end
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import List, Optional, Tuple
 
 import numpy as np
@@ -61,7 +61,7 @@ class TerrainConfig:
     resolution: float = 0.1                  # m per cell
     origin: Optional[Tuple[float, float]] = None  # m, centre of cell [0, 0]; None = (res/2, res/2)
     # --- ground
-    hill_amplitude_m: Range = (0.4, 0.8)     # m, heights span +-amplitude (per map)
+    hill_amplitude_m: Range = (0.5, 1.0)     # m, heights span +-amplitude (per map)
     hill_wavelength_m: float = 8.0           # m, lattice spacing of the coarsest hill octave
     hill_octaves: int = 2
     hill_persistence: float = 0.35           # weight ratio between hill octaves
@@ -75,14 +75,15 @@ class TerrainConfig:
     wall_height_m: Range = (0.8, 1.5)        # m above the local ground
     wall_thickness_m: Range = (0.3, 0.5)     # m
     barrier_offset_m: float = 1.0            # m, |s| of a lone barrier from the axis centre, at most
-    barrier_spacing_m: Range = (3.5, 4.5)    # m, between the two barriers of "straddle+alley"
-    gate_edge_clearance_m: float = 3.0       # m, least wall length beside a gate to the map edge
+    barrier_gap_m: Range = (2.0, 3.0)        # m, free space along the axis between the two
+                                             # barriers of "straddle+alley" (room to turn)
+    gate_edge_clearance_m: float = 3.0       # m, a gate's centre to the map's edges, at least
     alley_width_m: Range = (0.55, 1.2)       # m, free width (< 1.50 m side-by-side width)
-    alley_length_m: Range = (1.5, 3.0)       # m, corridor walls' length along the axis
+    alley_length_m: Range = (1.5, 2.5)       # m, corridor walls' length along the axis
     straddle_gate_width_m: Range = (1.8, 2.4)  # m, free width of a straddle gate (> 1.50 m)
     log_height_m: Range = (0.15, 0.32)       # m above the local ground (> 0.12 step, < 0.39)
     log_width_m: Range = (0.2, 0.6)          # m, across the axis (< 0.90 m between footprints)
-    log_length_m: Range = (1.5, 3.0)         # m, along the axis
+    log_length_m: Range = (1.5, 2.5)         # m, along the axis
     gate_keepout_m: float = 2.0              # m around a gate kept free of rocks/ramps/NaN
     # --- clutter (every scenario)
     rock_count: Tuple[int, int] = (2, 6)
@@ -155,43 +156,47 @@ def _choose_scenario(rng: np.random.Generator, config: TerrainConfig) -> str:
 
 def _plan_barriers(rng: np.random.Generator, config: TerrainConfig, scenario: str,
                    center: np.ndarray, yaw: float) -> Tuple[Barrier, ...]:
-    """Where the scenario's barriers cross the travel axis, with their gates' sizes."""
+    """The scenario's barriers: their gates' sizes, where they cross the axis, gate positions."""
     kinds = {"alley": ["alley"], "straddle": ["straddle"], "open": [],
              "straddle+alley": ["straddle", "alley"]}[scenario]
-    if len(kinds) == 2:
-        rng.shuffle(kinds)
-        mid = rng.uniform(-0.5, 0.5)
-        half = 0.5 * _u(rng, config.barrier_spacing_m)
-        offsets = [mid - half, mid + half]
+    rng.shuffle(kinds)
+    drafts = []
+    for kind in kinds:
+        alley = kind == "alley"
+        drafts.append(Barrier(
+            kind=kind, offset=0.0, lateral=0.0, chord=(0.0, 0.0), gate_center=(0.0, 0.0),
+            gate_width=_u(rng, config.alley_width_m if alley else config.straddle_gate_width_m),
+            depth=_u(rng, config.alley_length_m if alley else config.log_length_m),
+            wall_height=_u(rng, config.wall_height_m),
+            wall_thickness=_u(rng, config.wall_thickness_m),
+            log_width=0.0 if alley else _u(rng, config.log_width_m),
+            log_height=0.0 if alley else _u(rng, config.log_height_m)))
+    if len(drafts) == 2:   # centrelines apart by both half bands plus the free gap between
+        half = 0.5 * (drafts[0].half_band + _u(rng, config.barrier_gap_m) + drafts[1].half_band)
+        offsets = [-half, half]
     else:
-        offsets = [rng.uniform(-1.0, 1.0) * config.barrier_offset_m for _ in kinds]
+        offsets = [rng.uniform(-1.0, 1.0) * config.barrier_offset_m for _ in drafts]
     u = np.array([math.cos(yaw), math.sin(yaw)])
     v = np.array([-u[1], u[0]])
     barriers = []
-    for kind, s in zip(kinds, offsets):
-        chord = _line_chord(center + s * u, v, config)
-        lo, hi = chord[0] + config.gate_edge_clearance_m, chord[1] - config.gate_edge_clearance_m
+    for draft, s in zip(drafts, offsets):
+        point = center + s * u
+        lo, hi = _line_chord(point, v, config, config.gate_edge_clearance_m)
         lat = rng.uniform(lo, hi) if hi > lo else 0.5 * (lo + hi)
-        if kind == "alley":
-            width, depth = _u(rng, config.alley_width_m), _u(rng, config.alley_length_m)
-            low_w = low_h = 0.0
-        else:
-            width, depth = _u(rng, config.straddle_gate_width_m), _u(rng, config.log_length_m)
-            low_w, low_h = _u(rng, config.log_width_m), _u(rng, config.log_height_m)
-        gate = center + s * u + lat * v
-        barriers.append(Barrier(kind=kind, offset=float(s), lateral=float(lat), chord=chord,
-                                gate_center=(float(gate[0]), float(gate[1])),
-                                gate_width=width, depth=depth,
-                                wall_height=_u(rng, config.wall_height_m),
-                                wall_thickness=_u(rng, config.wall_thickness_m),
-                                log_width=low_w, log_height=low_h))
+        gate = point + lat * v
+        barriers.append(replace(draft, offset=float(s), lateral=float(lat),
+                                chord=_line_chord(point, v, config, 0.0),
+                                gate_center=(float(gate[0]), float(gate[1]))))
     return tuple(barriers)
 
 
-def _line_chord(point: np.ndarray, direction: np.ndarray, config: TerrainConfig) -> Range:
-    """The parameter interval [lo, hi] of point + t * direction inside the map's square."""
-    x0, y0 = np.array(config.grid_origin) - 0.5 * config.resolution
-    box = ((x0, x0 + config.size_m), (y0, y0 + config.size_m))
+def _line_chord(point: np.ndarray, direction: np.ndarray, config: TerrainConfig,
+                inset: float) -> Range:
+    """The interval [lo, hi] of t where point + t * direction (m) lies inside the map's square
+    shrunk by ``inset`` (m) on every side."""
+    x0, y0 = np.array(config.grid_origin) - 0.5 * config.resolution + inset
+    side = config.size_m - 2.0 * inset
+    box = ((x0, x0 + side), (y0, y0 + side))
     lo, hi = -np.inf, np.inf
     for k in range(2):
         if abs(direction[k]) < 1e-12:

@@ -1,0 +1,225 @@
+"""``cqtd``: the command line (terrain, plan, check, show, benchmark).
+
+Bad input -- a missing or malformed file, NaN starts, a start in collision, an unknown
+planner -- is one line on stderr ("cqtd: error: ...") and exit code 2, never a traceback.
+``cqtd check`` exits 1 when a plan is invalid.
+"""
+
+import argparse
+import os
+import sys
+from typing import List, Optional
+
+from cqtd.calibration import DEFAULT_CALIBRATION_DIR, CalibrationError, TeamGeometry
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit code 2."""
+
+
+def _geometry(args) -> TeamGeometry:
+    return TeamGeometry.load(args.calibration)
+
+
+def cmd_terrain(args) -> int:
+    from tqdm import tqdm
+
+    from cqtd.terrain.generator import SCENARIOS, TerrainConfig, generate_tasks
+    from cqtd.io.task_file import save_tasks
+
+    if args.scenario and args.scenario not in SCENARIOS:
+        raise CliError("unknown scenario %r (one of %s)" % (args.scenario, ", ".join(SCENARIOS)))
+    cfg = TerrainConfig(size_m=args.size, resolution=args.resolution)
+    geom = _geometry(args)
+    seeds = range(args.seed, args.seed + args.maps)
+    paths = []
+    for seed in tqdm(seeds, desc="terrain", unit="map", disable=args.maps < 2):
+        if args.maps == 1 and args.out.endswith(".npz"):
+            path = args.out
+        else:
+            path = os.path.join(args.out, "map_%d.npz" % seed)
+        emap, tasks = generate_tasks(seed, cfg, args.tasks, scenario=args.scenario or None,
+                                     geometry=geom)
+        save_tasks(path, emap, tasks)
+        paths.append(path)
+    for p in paths if len(paths) <= 5 else paths[:1] + ["... (%d files)" % len(paths)]:
+        print(p)
+    return 0
+
+
+def cmd_plan(args) -> int:
+    from tqdm import tqdm
+
+    from cqtd.io.plan_file import write_plan_file
+    from cqtd.io.task_file import load_tasks
+    from cqtd.planning.registry import make_planner
+    from cqtd.team.constraints import describe, evaluate_states
+    from cqtd.team.kinematics import mounts_from_payload
+    import numpy as np
+
+    geom = _geometry(args)
+    planner = make_planner(args.planner, geom)
+    ts = load_tasks(args.tasks)
+    if args.time_budget <= 0:
+        raise CliError("--time-budget must be positive, got %g" % args.time_budget)
+    for task in ts.tasks:
+        xy = mounts_from_payload(np.array([task.start[:2]]), np.array([task.start[2]]),
+                                 geom.mount_distance)
+        bad = int(evaluate_states(ts.map, geom, xy, np.array([task.start_headings])).violations[0])
+        if bad:
+            raise CliError("%s: task %d: the start is in collision (%s)"
+                           % (args.tasks, task.index, describe(bad)))
+    results = []
+    for task in tqdm(ts.tasks, desc="plan %s" % args.planner, unit="task",
+                     disable=len(ts.tasks) < 2):
+        results.append(planner.plan(ts.map, task, args.time_budget))
+    write_plan_file(args.out, planner.name, ts.map, geom, results, [t.index for t in ts.tasks])
+    ok = sum(r.success for r in results)
+    print("%s: %d / %d tasks planned by %s -> %s" % (args.tasks, ok, len(results), planner.name,
+                                                    args.out))
+    return 0
+
+
+def cmd_check(args) -> int:
+    from cqtd.checking.checker import check_plan
+    from cqtd.io.plan_file import read_plan_file
+    from cqtd.io.task_file import load_tasks
+
+    geom = _geometry(args)
+    ts = load_tasks(args.tasks)
+    entries = read_plan_file(args.plan)
+    n_valid = 0
+    for task in ts.tasks:
+        e = entries.get(task.index)
+        if e is None:
+            print("task %3d  INVALID  no entry in the plan file" % task.index)
+            continue
+        if not e.success:
+            print("task %3d  FAILED   planner: %s" % (task.index, e.message or "no plan"))
+            continue
+        c = check_plan(ts.map, geom, task, e.plan)
+        n_valid += c.valid
+        if c.valid:
+            print("task %3d  valid    planning %.3f s  path %.2f m  duration %.1f s  "
+                  "max mount-distance error %.3f m"
+                  % (task.index, e.planning_time_s, c.path_length_m, c.duration_s,
+                     c.max_distance_error_m))
+        else:
+            print("task %3d  INVALID  %s" % (task.index, "; ".join(c.reasons)))
+    print("summary: %d / %d plans valid" % (n_valid, len(ts.tasks)))
+    return 0 if n_valid == len(ts.tasks) else 1
+
+
+def cmd_show(args) -> int:
+    from cqtd.io.plan_file import read_plan_file
+    from cqtd.io.task_file import load_tasks
+    from cqtd.viz.show import draw_plan
+
+    geom = _geometry(args)
+    ts = load_tasks(args.tasks)
+    entries = read_plan_file(args.plan) if args.plan else {}
+    if not 0 <= args.task < len(ts.tasks):
+        raise CliError("--task %d: the file has tasks 0..%d" % (args.task, len(ts.tasks) - 1))
+    task = ts.tasks[args.task]
+    entry = entries.get(task.index)
+    title = "task %d (%s)" % (task.index, task.scenario or "task")
+    draw_plan(args.out, ts.map, geom, task, entry.plan if entry else None, title)
+    print(args.out)
+    return 0
+
+
+def cmd_benchmark(args) -> int:
+    from tqdm import tqdm
+
+    from cqtd.benchmark import run_benchmark, summarise, write_results
+    from cqtd.planning.registry import make_planner
+
+    geom = _geometry(args)
+    planners = [make_planner(n, geom) for n in args.planners.split(",")]
+    reference = make_planner("astar", geom)
+    with tqdm(total=args.maps * args.tasks_per_map, desc="benchmark", unit="task") as bar:
+        result = run_benchmark(planners, geom, args.first_seed, args.maps, args.tasks_per_map,
+                               args.time_budget, args.feasibility_budget, reference,
+                               progress=bar)
+    summary = summarise(result, args.time_budget)
+    command = "cqtd " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("cqtd") else \
+        "cqtd benchmark ..."
+    write_results(args.out, result, summary, command)
+    with open(os.path.join(args.out, "table.md")) as f:
+        print(f.read())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cqtd", description=__doc__.split("\n")[0])
+    p.add_argument("--calibration", default=DEFAULT_CALIBRATION_DIR,
+                   help="folder with team.yaml and the robots' calibration files "
+                        "(default: the repository's calibration/)")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("terrain", help="generate terrains and tasks (SPEC 3 task files)")
+    t.add_argument("--out", required=True, help="a .npz file (one map) or a folder")
+    t.add_argument("--seed", type=int, default=0, help="first map's seed")
+    t.add_argument("--maps", type=int, default=1, help="maps to write (seeds seed, seed+1, ...)")
+    t.add_argument("--tasks", type=int, default=10, help="tasks per map")
+    t.add_argument("--size", type=float, default=16.0, help="map side, m")
+    t.add_argument("--resolution", type=float, default=0.1, help="m per cell")
+    t.add_argument("--scenario", default="", help="force a scenario: straddle, alley, "
+                                                   "straddle+alley, open")
+    t.set_defaults(func=cmd_terrain)
+
+    pl = sub.add_parser("plan", help="plan every task of a task file")
+    pl.add_argument("--tasks", required=True, help="SPEC 3 task file")
+    pl.add_argument("--planner", default="astar")
+    pl.add_argument("--time-budget", type=float, default=10.0, help="s per task")
+    pl.add_argument("--out", required=True, help="SPEC 4 plan file to write")
+    pl.set_defaults(func=cmd_plan)
+
+    c = sub.add_parser("check", help="check plans against SPEC 5 (exit 1 if any is invalid)")
+    c.add_argument("tasks")
+    c.add_argument("plan")
+    c.set_defaults(func=cmd_check)
+
+    s = sub.add_parser("show", help="draw a task and its plan")
+    s.add_argument("tasks")
+    s.add_argument("plan", nargs="?", default="")
+    s.add_argument("--task", type=int, default=0, help="task index")
+    s.add_argument("--out", required=True, help="PNG to write")
+    s.set_defaults(func=cmd_show)
+
+    b = sub.add_parser("benchmark", help="SPEC 6 benchmark on generated tasks")
+    b.add_argument("--planners", default="astar", help="comma-separated planner names")
+    b.add_argument("--first-seed", type=int, default=1_000_000,
+                   help="first map seed (the test split starts at 1,000,000)")
+    b.add_argument("--maps", type=int, default=20)
+    b.add_argument("--tasks-per-map", type=int, default=5)
+    b.add_argument("--time-budget", type=float, default=10.0, help="s per task and planner")
+    b.add_argument("--feasibility-budget", type=float, default=120.0,
+                   help="s for the astar re-run that settles unsolved tasks' feasibility")
+    b.add_argument("--out", default="results/benchmark")
+    b.set_defaults(func=cmd_benchmark)
+    return p
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    from cqtd.checking.checker import CheckResult  # noqa: F401  (import errors surface early)
+    from cqtd.io.plan_file import PlanFileError
+    from cqtd.io.task_file import TaskFileError
+    from cqtd.planning.registry import UnknownPlannerError
+    from cqtd.terrain.elevation_map import MapError
+    from cqtd.terrain.generator import TerrainGenerationError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (CliError, CalibrationError, TaskFileError, PlanFileError, MapError,
+            UnknownPlannerError, TerrainGenerationError) as err:
+        print("cqtd: error: %s" % err, file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("cqtd: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

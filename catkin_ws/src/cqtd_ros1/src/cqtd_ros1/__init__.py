@@ -1,0 +1,1 @@
+"""ROS adapters (nodes) over the ROS-free core `cqtd`."""

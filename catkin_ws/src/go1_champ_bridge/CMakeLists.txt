@@ -1,0 +1,21 @@
+cmake_minimum_required(VERSION 3.0.2)
+project(go1_champ_bridge)
+
+# Python-only package: per-robot bridge between the CQTD team nodes and CHAMP on a Go1.
+find_package(catkin REQUIRED COMPONENTS rospy)
+
+# Installs the Python package `go1_champ_bridge` (setup.py; package_dir src/).
+catkin_python_setup()
+
+catkin_package(CATKIN_DEPENDS rospy)
+
+# --- Node scripts (none yet) --------------------------------------------------------------------
+# catkin_install_python(PROGRAMS nodes/<node>
+#   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+
+# --- Tests --------------------------------------------------------------------------------------
+if(CATKIN_ENABLE_TESTING)
+  # rostests go here (none yet), e.g.:
+  #   find_package(rostest REQUIRED)   # on Debian 12 its CMake config comes from librostest-dev
+  #   add_rostest(test/<node>.test)
+endif()
