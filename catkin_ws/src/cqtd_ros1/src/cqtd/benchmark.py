@@ -88,6 +88,9 @@ def run_benchmark(planners: List[Planner], geom: TeamGeometry, first_seed: int, 
 
 def _run_one(planner: Planner, emap: ElevationMap, geom: TeamGeometry, task: Task,
              budget: float, seed: int) -> Row:
+    # A fresh map object per task: planners that precompute per map (astar's C-space) pay
+    # for it in every task's planning time, as when a task arrives with a new map.
+    emap = ElevationMap(emap.elevation, emap.resolution, emap.origin)
     res = planner.plan(emap, task, budget)
     check = check_plan(emap, geom, task, res.plan) if res.plan is not None else None
     ok = bool(res.success and check is not None and check.valid)
@@ -98,7 +101,8 @@ def _run_one(planner: Planner, emap: ElevationMap, geom: TeamGeometry, task: Tas
 
 
 def _feasibility(reference: Planner, emap, geom, task, budget: float) -> str:
-    res = reference.plan(emap, task, budget)
+    res = reference.plan(ElevationMap(emap.elevation, emap.resolution, emap.origin), task,
+                         budget)
     if res.success and res.plan is not None and check_plan(emap, geom, task, res.plan).valid:
         return "yes"
     if res.info.get("exhausted"):

@@ -160,6 +160,7 @@ class _Search:
         self.turnable = cs.turnable.tobytes()
         self.expansions = 0
         self._forbidden: Set[int] = set()
+        self._goal_dist: Optional[np.ndarray] = None
         self._move_cost = self._move_costs()
         self._starts = self._start_vertices()
         if not self._starts:
@@ -238,6 +239,46 @@ class _Search:
                             out[s] = (cost, xys, yaws)
         return out
 
+    def goal_distances(self) -> np.ndarray:
+        """Shortest 2-D path length (m) [ny, nx] from each vertex to the goal region over the
+        lattice cells where some yaw and formation is valid, with the search's translations.
+
+        It relaxes the team problem (any yaw, no turning cost), so it never overestimates the
+        payload's travel and makes an admissible heuristic that knows about walls; cells that
+        cannot reach the goal get inf and are never expanded."""
+        if self._goal_dist is not None:
+            return self._goal_dist
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        cs, task = self.cs, self.task
+        free = cs.valid.any(axis=(0, 1))
+        ny, nx = free.shape
+        jy, jx = np.mgrid[0:ny, 0:nx]
+        cx, cy = cs.center(jx, jy)
+        goal = free & (np.hypot(cx - task.goal[0], cy - task.goal[1])
+                       <= self.cfg.goal_tolerance_m)
+        src, dst, w = [], [], []
+        for dx, dy in _TRANSLATIONS:
+            a = free[max(0, -dy):ny - max(0, dy), max(0, -dx):nx - max(0, dx)]
+            b = free[max(0, dy):ny - max(0, -dy) or None, max(0, dx):nx - max(0, -dx) or None]
+            both = a & b
+            iy, ix = np.nonzero(both)
+            iy = iy + max(0, -dy)
+            ix = ix + max(0, -dx)
+            src.append(iy * nx + ix)
+            dst.append((iy + dy) * nx + ix + dx)
+            w.append(np.full(len(iy), cs.step_m * math.hypot(dx, dy)))
+        graph = csr_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))),
+                           shape=(ny * nx, ny * nx))
+        goals = np.flatnonzero(goal)
+        if goals.size == 0:
+            dist = np.full((ny, nx), np.inf)
+        else:
+            dist = dijkstra(graph, directed=True, indices=goals, min_only=True).reshape(ny, nx)
+        self._goal_dist = dist
+        return dist
+
     def forbid_start(self, s: int) -> None:
         self._forbidden.add(s)
 
@@ -259,8 +300,10 @@ class _Search:
         moves = MOVES
         clock, deadline = self.p.clock, self.deadline
 
+        dist = self.goal_distances().tolist()   # metres to the goal over the free projection
+
         def h(b, jy, jx):
-            d = math.hypot(ox + jx * step - gx, oy + jy * step - gy)
+            d = dist[jy][jx]
             v = d / vmax + lw * d
             if has_yaw:
                 v += math.floor(abs(float(angle_diff(b * bin_yaw, gyaw))) / bin_yaw) * rot_time
@@ -310,7 +353,7 @@ class _Search:
                 if not valid[ns] or ns in closed or (s, k) in blocked:
                     continue
                 gn = gs + row[k]
-                if gn < g.get(ns, math.inf):
+                if gn < g.get(ns, math.inf) and dist[njy][njx] < math.inf:
                     g[ns] = gn
                     heapq.heappush(heap, (gn + h(nb, njy, njx), gn, ns, s, k))
         raise _Failure("no path: the search lattice was exhausted (%d expansions)"

@@ -25,10 +25,11 @@ out of the gates' surroundings. Tasks start on one side of every barrier and end
 import math
 import os
 from dataclasses import dataclass, replace
-from typing import List, Optional, Tuple
+from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 
+from cqtd.angles import wrap_angle
 from cqtd.calibration import TeamGeometry, default_geometry
 from cqtd.io.task_file import Task, default_start_headings, save_tasks
 from cqtd.team.constraints import evaluate_states
@@ -68,10 +69,12 @@ class TerrainConfig:
     roughness_amplitude_m: float = 0.015     # m, +- fine roughness (<= 0.02 keeps steps safe)
     roughness_wavelength_m: float = 0.8      # m
     roughness_octaves: int = 2
+    roughness_persistence: float = 0.5
     # --- scenario mix: (label, weight) pairs, normalised; labels from SCENARIOS
     scenario_mix: Tuple[Tuple[str, float], ...] = (
         ("straddle", 0.3), ("alley", 0.3), ("straddle+alley", 0.2), ("open", 0.2))
     # --- barriers (tall walls across the map with one gate each)
+    axis_center_jitter_m: float = 1.0        # m, +- of the travel axis's centre from the map's
     wall_height_m: Range = (0.8, 1.5)        # m above the local ground
     wall_thickness_m: Range = (0.3, 0.5)     # m
     barrier_offset_m: float = 1.0            # m, |s| of a lone barrier from the axis centre, at most
@@ -95,6 +98,9 @@ class TerrainConfig:
     ramp_slope_deg: Range = (4.0, 10.0)      # deg, side slope (<= 10)
     unknown_patch_count: Tuple[int, int] = (0, 3)
     unknown_patch_radius_m: Range = (0.15, 0.4)  # m
+    central_rock_spread_m: float = 1.5       # m, "open": the first rock within +- this of the
+                                             # axis centre (between most starts and goals)
+    placement_tries: int = 30                # random spots tried per obstacle before skipping it
     # --- tasks
     start_goal_distance_m: Range = (8.0, 14.0)  # m, payload centre to payload centre
     edge_margin_m: float = 1.2               # m, payload centre to the map's edge, at least
@@ -206,81 +212,84 @@ def _line_chord(point: np.ndarray, direction: np.ndarray, config: TerrainConfig,
     return float(lo), float(hi)
 
 
-def _free_spot(rng: np.random.Generator, layout_keepout, config: TerrainConfig, radius: float,
-               near: Optional[np.ndarray] = None, tries: int = 30) -> Optional[np.ndarray]:
-    """A random centre (m) whose disc of ``radius`` avoids every keep-out; None if none found."""
+def _free_spot(rng: np.random.Generator, keepout: Callable[[np.ndarray, float], bool],
+               config: TerrainConfig, radius: float, near: Optional[np.ndarray] = None
+               ) -> Optional[np.ndarray]:
+    """A random centre (m) for a disc of ``radius`` (m) outside every keep-out, anywhere on
+    the map or (``near``) in a box of +-``central_rock_spread_m`` around it; None if none."""
     lo = np.array(config.grid_origin) - 0.5 * config.resolution
-    for _ in range(tries):
+    for _ in range(config.placement_tries):
         if near is not None:
-            p = near + rng.uniform(-1.5, 1.5, size=2)
+            p = near + rng.uniform(-1.0, 1.0, size=2) * config.central_rock_spread_m
         else:
             p = lo + rng.uniform(0.0, config.size_m, size=2)
-        if not layout_keepout(p, radius):
+        if not keepout(p, radius):
             return p
     return None
 
 
+def _count(rng: np.random.Generator, r: Tuple[int, int]) -> int:
+    return int(rng.integers(r[0], r[1] + 1))
+
+
 def _build(seed: int, config: TerrainConfig, scenario: Optional[str]
-           ) -> Tuple[ElevationMap, TerrainLayout, np.random.Generator]:
-    """The map, its layout, and the (untouched) task stream for ``seed``."""
-    ground_rng, layout_rng, clutter_rng, task_rng = _streams(seed, 4)
-    n = config.cells
-    res = config.resolution
-    shape = (n, n)
-    # Ground: hills + roughness (fractal Perlin noise), then ramps on top.
-    amplitude = _u(ground_rng, config.hill_amplitude_m)
-    ground = amplitude * fractal_noise(shape, config.hill_wavelength_m, res, config.hill_octaves,
-                                       config.hill_persistence, ground_rng)
-    smooth = ground.copy()
-    ground += config.roughness_amplitude_m * fractal_noise(
-        shape, config.roughness_wavelength_m, res, config.roughness_octaves, 0.5, ground_rng)
+           ) -> Tuple[ElevationMap, ElevationMap, TerrainLayout, np.random.Generator]:
+    """The map, its bare ground (hills, roughness, ramps; no obstacles), its layout, and the
+    (untouched) task stream for ``seed``."""
+    ground_rng, layout_rng, rng, task_rng = _streams(seed, 4)
+    n, res = config.cells, config.resolution
+    # Ground: hills + roughness (fractal Perlin noise); ``smooth`` is the hills alone.
+    smooth = _u(ground_rng, config.hill_amplitude_m) * fractal_noise(
+        (n, n), config.hill_wavelength_m, res, config.hill_octaves, config.hill_persistence,
+        ground_rng)
+    ground = smooth + config.roughness_amplitude_m * fractal_noise(
+        (n, n), config.roughness_wavelength_m, res, config.roughness_octaves,
+        config.roughness_persistence, ground_rng)
 
     drawn = _choose_scenario(layout_rng, config)
     scenario = drawn if scenario is None else scenario
     if scenario not in SCENARIOS:
         raise ValueError("unknown scenario %r (choose from %s)" % (scenario, ", ".join(SCENARIOS)))
-    half = 0.5 * config.size_m
-    center = np.array(config.grid_origin) - 0.5 * res + half + layout_rng.uniform(-1.0, 1.0, 2)
+    center = (np.array(config.grid_origin) + 0.5 * (config.size_m - res)
+              + layout_rng.uniform(-1.0, 1.0, 2) * config.axis_center_jitter_m)
     yaw = float(layout_rng.uniform(-math.pi, math.pi))
     barriers = _plan_barriers(layout_rng, config, scenario, center, yaw)
-    ox, oy = config.grid_origin
-    gx, gy = np.meshgrid(ox + res * np.arange(n), oy + res * np.arange(n))
+    gx, gy = np.meshgrid(config.grid_origin[0] + res * np.arange(n),
+                         config.grid_origin[1] + res * np.arange(n))
 
     def keepout(p: np.ndarray, radius: float) -> bool:
         return any(gate_keepout(b, yaw, p, radius + config.gate_keepout_m) for b in barriers)
 
     obstacles: List[Obstacle] = []
-    rng = clutter_rng
-    for _ in range(int(rng.integers(config.ramp_count[0], config.ramp_count[1] + 1))):
+    for _ in range(_count(rng, config.ramp_count)):          # ramps raise the ground itself
         size = (_u(rng, config.ramp_size_m), _u(rng, config.ramp_size_m))
         p = _free_spot(rng, keepout, config, 0.5 * math.hypot(*size))
         if p is not None:
-            obstacles.append(draw_ramp(ground, smooth, gx, gy, p, float(rng.uniform(-math.pi,
-                                       math.pi)), size, _u(rng, config.ramp_height_m),
-                                       math.radians(_u(rng, config.ramp_slope_deg))))
+            obstacles.append(draw_ramp(
+                ground, smooth, gx, gy, p, float(rng.uniform(-math.pi, math.pi)), size,
+                _u(rng, config.ramp_height_m), math.radians(_u(rng, config.ramp_slope_deg))))
     elevation = ground.copy()
     for b in barriers:
         obstacles.extend(draw_barrier(elevation, ground, smooth, gx, gy, b, yaw))
-    for k in range(int(rng.integers(config.rock_count[0], config.rock_count[1] + 1))):
+    for k in range(_count(rng, config.rock_count)):
         radius = _u(rng, config.rock_radius_m)
         near = center if (scenario == "open" and k == 0) else None
         p = _free_spot(rng, keepout, config, radius, near=near)
         if p is not None:
             obstacles.append(draw_rock(elevation, ground, gx, gy, p, radius,
                                        _u(rng, config.rock_height_m), rng))
-    for _ in range(int(rng.integers(config.unknown_patch_count[0],
-                                    config.unknown_patch_count[1] + 1))):
+    for _ in range(_count(rng, config.unknown_patch_count)):
         radius = _u(rng, config.unknown_patch_radius_m)
         p = _free_spot(rng, keepout, config, radius)
         if p is not None:
             elevation[np.hypot(gx - p[0], gy - p[1]) <= radius] = np.nan
             obstacles.append(Obstacle("unknown", (float(p[0]), float(p[1])), 0.0,
                                       2 * radius, 2 * radius, 0.0))
-    emap = ElevationMap(elevation.astype(np.float32), res, config.grid_origin)
     layout = TerrainLayout(scenario=scenario, travel_yaw=yaw,
                            axis_center=(float(center[0]), float(center[1])),
                            barriers=barriers, obstacles=tuple(obstacles))
-    return emap, layout, task_rng
+    return (ElevationMap(elevation.astype(np.float32), res, config.grid_origin),
+            ElevationMap(ground.astype(np.float32), res, config.grid_origin), layout, task_rng)
 
 
 def generate_terrain(seed: int, config: Optional[TerrainConfig] = None,
@@ -297,7 +306,7 @@ def generate_terrain(seed: int, config: Optional[TerrainConfig] = None,
         the ``ElevationMap`` (float32 [n, n], m, NaN unknown), the scenario label, and the
         ``TerrainLayout`` describing the travel axis, barriers and every obstacle placed.
     """
-    emap, layout, _ = _build(seed, config or TerrainConfig(), scenario)
+    emap, _, layout, _ = _build(seed, config or TerrainConfig(), scenario)
     return emap, layout.scenario, layout
 
 
@@ -316,10 +325,10 @@ def generate_tasks(seed: int, config: Optional[TerrainConfig] = None, n_tasks: i
     """
     config = config or TerrainConfig()
     geom = geometry or default_geometry()
-    emap, layout, rng = _build(seed, config, scenario)
+    emap, ground, layout, rng = _build(seed, config, scenario)
     tasks: List[Task] = []
     for _ in range(config.max_sampling_rounds):
-        for start, goal in _sample_pairs(rng, emap, geom, layout, config):
+        for start, goal in _sample_pairs(rng, emap, ground, geom, layout, config):
             if len(tasks) == n_tasks:
                 return emap, tasks
             tasks.append(Task(start=start, goal=goal, start_headings=default_start_headings(
@@ -332,8 +341,8 @@ def generate_tasks(seed: int, config: Optional[TerrainConfig] = None, n_tasks: i
         % (seed, layout.scenario, len(tasks), n_tasks, config.max_sampling_rounds))
 
 
-def _sample_pairs(rng: np.random.Generator, emap: ElevationMap, geom: TeamGeometry,
-                  layout: TerrainLayout, config: TerrainConfig):
+def _sample_pairs(rng: np.random.Generator, emap: ElevationMap, ground: ElevationMap,
+                  geom: TeamGeometry, layout: TerrainLayout, config: TerrainConfig):
     """One round of candidates; yields valid ((x, y, psi) start, (x, y, psi|nan) goal) pairs."""
     m = config.candidates_per_round
     lo = np.array(config.grid_origin) - 0.5 * config.resolution + config.edge_margin_m
@@ -362,26 +371,29 @@ def _sample_pairs(rng: np.random.Generator, emap: ElevationMap, geom: TeamGeomet
     psi_start = heading - 0.5 * math.pi + rng.uniform(-noise, noise, size=k)
     free = rng.random(k) < config.free_goal_yaw_probability
     psi_goal = np.where(free, np.nan, rng.uniform(-math.pi, math.pi, size=k))
-    psi_check = np.where(free, heading - 0.5 * math.pi, psi_goal)
-    ok = _valid(emap, geom, a, psi_start, psi_start + 0.5 * math.pi)
-    ok &= _valid(emap, geom, b, psi_check, psi_check + 0.5 * math.pi) | \
-        _valid(emap, geom, b, psi_check, psi_check)
+    # A free-yaw goal is checked arriving side-by-side or in line along the travel direction.
+    psi_side = np.where(free, heading - 0.5 * math.pi, psi_goal)
+    psi_line = np.where(free, heading, psi_goal)
+    ok = _valid(emap, ground, geom, a, psi_start, psi_start + 0.5 * math.pi)
+    ok &= _valid(emap, ground, geom, b, psi_side, psi_side + 0.5 * math.pi) | \
+        _valid(emap, ground, geom, b, psi_line, psi_line)
     for i in np.nonzero(ok)[0]:
-        start = (float(a[i, 0]), float(a[i, 1]), float(_wrap(psi_start[i])))
+        start = (float(a[i, 0]), float(a[i, 1]), float(wrap_angle(psi_start[i])))
         goal = (float(b[i, 0]), float(b[i, 1]),
-                float("nan") if free[i] else float(_wrap(psi_goal[i])))
+                float("nan") if free[i] else float(wrap_angle(psi_goal[i])))
         yield start, goal
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def _valid(emap: ElevationMap, geom: TeamGeometry, xy: np.ndarray, psi: np.ndarray,
-           heading: np.ndarray) -> np.ndarray:
-    """[K] bool: payload at ``xy`` [K, 2] (m), yaw ``psi`` [K], both robots facing ``heading``."""
+def _valid(emap: ElevationMap, ground: ElevationMap, geom: TeamGeometry, xy: np.ndarray,
+           psi: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """[K] bool: payload at ``xy`` [K, 2] (m), yaw ``psi`` [K] (rad), both robots facing
+    ``heading`` [K] (rad) is valid (SPEC section 2) with both robots standing on the ground
+    (within a step of the bare ground: not on top of a wall, log or rock)."""
     robots = closed_chain_robots(emap, geom, xy, psi)
-    return evaluate_states(emap, geom, robots, np.stack([heading, heading], axis=1)).valid
+    ok = evaluate_states(emap, geom, robots, np.stack([heading, heading], axis=1)).valid
+    x, y = robots[..., 0], robots[..., 1]
+    lift = np.abs(emap.height_at(x, y) - ground.height_at(x, y))
+    return ok & (lift <= geom.step_height[None, :]).all(axis=1)
 
 
 def generate_task_file(path: str, seed: int, n_tasks: int,

@@ -8,6 +8,7 @@ import numpy as np
 from cqtd.calibration import TeamGeometry
 from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan
+from cqtd.team.constraints import interpolate_segments
 from cqtd.team.kinematics import team_pose
 from cqtd.terrain.elevation_map import ElevationMap
 
@@ -53,17 +54,22 @@ def draw_plan(path: str, emap: ElevationMap, geom: TeamGeometry, task: Task,
             span = float(np.linalg.norm(pose.robots_xy[k, 1] - a))
             _box(ax, a[0], a[1], pose.payload[k, 3], -t_over * span, (1 + t_over) * span,
                  0.5 * geom.payload_width, color="k", lw=0.6, alpha=0.7)
-        # Profile along the path, sampled every ~2 cm.
-        c = pose.payload[:, :2]
-        seg = np.linalg.norm(np.diff(c, axis=0), axis=1)
-        dist = np.concatenate([[0.0], np.cumsum(seg)])
-        s = np.linspace(0.0, dist[-1], max(2, int(dist[-1] / 0.02)))
-        px = np.interp(s, dist, c[:, 0])
-        py = np.interp(s, dist, c[:, 1])
-        ax2.plot(s, emap.height_at(px, py), color="saddlebrown", label="terrain under payload")
-        ax2.plot(dist, pose.payload[:, 2], color="k", label="payload bottom (centre)")
-        ax2.plot(dist, pose.robot_z[:, 0], "--", color="tab:blue", label="robot 1")
-        ax2.plot(dist, pose.robot_z[:, 1], "--", color="tab:orange", label="robot 2")
+        # Profile along the path at the checker's samples (<= 5 cm, <= 2 deg apart).
+        if len(plan) > 1:
+            _, sxy, syaw = interpolate_segments(plan.robots_xy[:-1], plan.robot_yaw[:-1],
+                                                plan.robots_xy[1:], plan.robot_yaw[1:])
+            sxy = np.concatenate([plan.robots_xy[:1], sxy])
+            syaw = np.concatenate([plan.robot_yaw[:1], syaw])
+        else:
+            sxy, syaw = plan.robots_xy, plan.robot_yaw
+        sp = team_pose(emap, geom, sxy, syaw)
+        c = sp.payload[:, :2]
+        dist = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))])
+        ax2.plot(dist, emap.height_at(c[:, 0], c[:, 1]), color="saddlebrown",
+                 label="terrain under payload centre")
+        ax2.plot(dist, sp.payload[:, 2], color="k", label="payload bottom (centre)")
+        ax2.plot(dist, sp.robot_z[:, 0], "--", color="tab:blue", label="robot 1 (terrain)")
+        ax2.plot(dist, sp.robot_z[:, 1], "--", color="tab:orange", label="robot 2 (terrain)")
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
