@@ -14,3 +14,11 @@ def ros_dirs_in_tmp(tmp_path_factory):
     patch.setenv("ROS_LOG_DIR", str(root / "ros_log"))
     yield root
     patch.undo()
+
+
+@pytest.fixture(scope="session")
+def geom():
+    """The shipped team geometry (calibration/team.yaml, go1_a.yaml, go1_b.yaml)."""
+    from cqtd.calibration import default_geometry
+
+    return default_geometry()

@@ -1,25 +1,18 @@
-"""Random terrains and transport tasks (paper section IV): Perlin-noise ground plus the obstacles
-the paper's scenarios need, and start/goal payload poses on either side of them.
+"""Random terrains and transport tasks (paper section IV): Perlin-noise ground, the obstacles
+of the paper's scenarios, and start/goal payload poses on either side of them.
 
-A map is ``size_m`` square on the ``map`` frame's [0, size]^2 (cell [0, 0] centred at (res/2,
-res/2) unless the config says otherwise). Every map has a *travel axis* (yaw phi, through a
-point near the map's centre); along it, s is the distance along the axis and l the lateral
-offset (positive to the left). Scenario obstacles are *barriers*: tall walls across the whole
-map, perpendicular to the axis at some s, with one gate:
-
-* ``"alley"``: a gate 0.55-1.2 m wide (less than the team's 1.50 m side-by-side width), lined
-  by corridor walls along the axis: only passable with the robots in line;
-* ``"straddle"``: a gate wide enough for the side-by-side team, with a low log (0.15-0.32 m,
-  too tall for a robot's 0.12 m step, low enough for the payload's 0.39 m) lying along the
-  axis in the middle of it: walked through side-by-side with the log passing under the payload
-  between the robots (or, more slowly, in line along one of the side lanes);
-* ``"straddle+alley"``: one barrier of each kind, 2-3 m of free ground between them;
-* ``"open"``: no barrier.
-
-A log *along* the travel direction is the only low obstacle a side-by-side team can straddle:
-one lying across the path would have to be stepped over by both robots. Every map also gets
-rocks (tall blobs), ramps (plateaus with <= 10 deg sides) and small unknown (NaN) patches, kept
-out of the gates' surroundings. Tasks start on one side of every barrier and end on the other.
+A map covers [0, size_m]^2 of the ``map`` frame (by default). It has a *travel axis* (yaw phi,
+through a point near the map's centre): s runs along it, l to its left. Scenario obstacles are
+*barriers*: tall walls across the whole map, perpendicular to the axis, each with one gate:
+``"alley"``, a gate 0.55-1.2 m wide (less than the team's 1.50 m side-by-side width) lined by
+corridor walls: passable only with the robots in line; ``"straddle"``, a gate wider than the
+team with a low log (0.15-0.32 m: over a robot's 0.12 m step, under the payload's 0.39 m) along
+the axis in its middle: walked through side-by-side, the log passing under the payload between
+the robots (or, slower, in line along a side lane). A log *along* the travel direction is the
+only low obstacle a side-by-side team can straddle; one across the path would have to be
+stepped over by both robots. ``"straddle+alley"`` has one of each, 2-3 m apart; ``"open"``
+none. Every map gets rocks, ramps (<= 10 deg) and small unknown (NaN) patches, kept away from
+the gates. Tasks start on one side of every barrier and end on the other.
 """
 
 import math
@@ -37,7 +30,7 @@ from cqtd.team.kinematics import closed_chain_robots
 from cqtd.terrain.elevation_map import ElevationMap
 from cqtd.terrain.noise import fractal_noise
 from cqtd.terrain.obstacles import (Barrier, Obstacle, TerrainLayout, draw_barrier, draw_ramp,
-                                    draw_rock, gate_keepout)
+                                    draw_rock, gate_keepout, line_chord)
 
 SCENARIOS = ("straddle", "alley", "straddle+alley", "open")
 
@@ -74,7 +67,7 @@ class TerrainConfig:
     scenario_mix: Tuple[Tuple[str, float], ...] = (
         ("straddle", 0.3), ("alley", 0.3), ("straddle+alley", 0.2), ("open", 0.2))
     # --- barriers (tall walls across the map with one gate each)
-    axis_center_jitter_m: float = 1.0        # m, +- of the travel axis's centre from the map's
+    axis_center_jitter_m: float = 1.0        # m, +- of the axis centre from the map's, per axis
     wall_height_m: Range = (0.8, 1.5)        # m above the local ground
     wall_thickness_m: Range = (0.3, 0.5)     # m
     barrier_offset_m: float = 1.0            # m, |s| of a lone barrier from the axis centre, at most
@@ -128,9 +121,6 @@ class TerrainConfig:
             raise ValueError("TerrainConfig.scenario_mix: weights must not all be zero")
         if not 0.0 <= self.free_goal_yaw_probability <= 1.0:
             raise ValueError("TerrainConfig.free_goal_yaw_probability must be in [0, 1]")
-        if self.alley_width_m[1] >= 1.5 or self.straddle_gate_width_m[0] <= 1.5:
-            raise ValueError("TerrainConfig: alleys must be narrower and straddle gates wider "
-                             "than the team's 1.50 m side-by-side width")
 
     @property
     def grid_origin(self) -> Tuple[float, float]:
@@ -152,12 +142,6 @@ def _streams(seed: int, n: int) -> List[np.random.Generator]:
 
 def _u(rng: np.random.Generator, r: Range) -> float:
     return float(rng.uniform(r[0], r[1]))
-
-
-def _choose_scenario(rng: np.random.Generator, config: TerrainConfig) -> str:
-    labels = [lab for lab, _ in config.scenario_mix]
-    w = np.array([wt for _, wt in config.scenario_mix], dtype=np.float64)
-    return labels[int(rng.choice(len(labels), p=w / w.sum()))]
 
 
 def _plan_barriers(rng: np.random.Generator, config: TerrainConfig, scenario: str,
@@ -184,32 +168,18 @@ def _plan_barriers(rng: np.random.Generator, config: TerrainConfig, scenario: st
         offsets = [rng.uniform(-1.0, 1.0) * config.barrier_offset_m for _ in drafts]
     u = np.array([math.cos(yaw), math.sin(yaw)])
     v = np.array([-u[1], u[0]])
+    corner = np.array(config.grid_origin) - 0.5 * config.resolution   # the map's (x_min, y_min)
+    inset = config.gate_edge_clearance_m
     barriers = []
     for draft, s in zip(drafts, offsets):
         point = center + s * u
-        lo, hi = _line_chord(point, v, config, config.gate_edge_clearance_m)
+        lo, hi = line_chord(point, v, corner + inset, config.size_m - 2.0 * inset)
         lat = rng.uniform(lo, hi) if hi > lo else 0.5 * (lo + hi)
         gate = point + lat * v
         barriers.append(replace(draft, offset=float(s), lateral=float(lat),
-                                chord=_line_chord(point, v, config, 0.0),
+                                chord=line_chord(point, v, corner, config.size_m),
                                 gate_center=(float(gate[0]), float(gate[1]))))
     return tuple(barriers)
-
-
-def _line_chord(point: np.ndarray, direction: np.ndarray, config: TerrainConfig,
-                inset: float) -> Range:
-    """The interval [lo, hi] of t where point + t * direction (m) lies inside the map's square
-    shrunk by ``inset`` (m) on every side."""
-    x0, y0 = np.array(config.grid_origin) - 0.5 * config.resolution + inset
-    side = config.size_m - 2.0 * inset
-    box = ((x0, x0 + side), (y0, y0 + side))
-    lo, hi = -np.inf, np.inf
-    for k in range(2):
-        if abs(direction[k]) < 1e-12:
-            continue
-        t = sorted(((box[k][0] - point[k]) / direction[k], (box[k][1] - point[k]) / direction[k]))
-        lo, hi = max(lo, t[0]), min(hi, t[1])
-    return float(lo), float(hi)
 
 
 def _free_spot(rng: np.random.Generator, keepout: Callable[[np.ndarray, float], bool],
@@ -246,7 +216,8 @@ def _build(seed: int, config: TerrainConfig, scenario: Optional[str]
         (n, n), config.roughness_wavelength_m, res, config.roughness_octaves,
         config.roughness_persistence, ground_rng)
 
-    drawn = _choose_scenario(layout_rng, config)
+    weights = np.array([w for _, w in config.scenario_mix], dtype=np.float64)
+    drawn = config.scenario_mix[int(layout_rng.choice(len(weights), p=weights / weights.sum()))][0]
     scenario = drawn if scenario is None else scenario
     if scenario not in SCENARIOS:
         raise ValueError("unknown scenario %r (choose from %s)" % (scenario, ", ".join(SCENARIOS)))

@@ -98,6 +98,22 @@ def _local(gx: np.ndarray, gy: np.ndarray, center, yaw: float) -> Tuple[np.ndarr
     return c * dx + s * dy, -s * dx + c * dy
 
 
+def line_chord(point: np.ndarray, direction: np.ndarray, corner: np.ndarray, side: float
+               ) -> Tuple[float, float]:
+    """The interval (lo, hi) of t where ``point + t * direction`` (m) lies inside the square
+    [corner, corner + side]^2 (m); lo > hi when the line misses it."""
+    lo, hi = -np.inf, np.inf
+    for k in range(2):
+        if abs(direction[k]) < 1e-12:
+            if not corner[k] <= point[k] <= corner[k] + side:
+                return (0.0, -1.0)
+            continue
+        t = sorted(((corner[k] - point[k]) / direction[k],
+                    (corner[k] + side - point[k]) / direction[k]))
+        lo, hi = max(lo, t[0]), min(hi, t[1])
+    return (float(lo), float(hi))
+
+
 def rectangle_mask(gx: np.ndarray, gy: np.ndarray, ob: Obstacle) -> np.ndarray:
     """[ny, nx] bool: cells whose centre lies inside the obstacle's rectangle."""
     lx, ly = _local(gx, gy, ob.center, ob.yaw)
