@@ -8,7 +8,8 @@ through a point near the map's centre): s runs along it, l to its left. Scenario
 corridor walls: passable only with the robots in line; ``"straddle"``, a gate wider than the
 team with a low log (0.15-0.32 m: over a robot's 0.12 m step, under the payload's 0.39 m) along
 the axis in its middle: walked through side-by-side, the log passing under the payload between
-the robots (or, slower, in line along a side lane). A log *along* the travel direction is the
+the robots (or, slower, in line along a side lane); on a slope the log is raised to stay a
+step above all ground within reach of a footprint. A log *along* the travel direction is the
 only low obstacle a side-by-side team can straddle; one across the path would have to be
 stepped over by both robots. ``"straddle+alley"`` has one of each, 2-3 m apart; ``"open"``
 none. Every map gets rocks, ramps (<= 10 deg) and small unknown (NaN) patches, kept away from
@@ -47,8 +48,11 @@ class TerrainConfig:
     drawn once per map (per obstacle where the field says so); counts are inclusive integer
     ranges.
 
-    Ground: hills (fractal Perlin noise) plus fine roughness; defaults keep the ground's slope
-    under about 0.25 so that the 0.12 m step rule holds over a 0.65 m footprint almost anywhere.
+    Ground: hills (fractal Perlin noise) plus fine roughness. The defaults keep the hills'
+    slope under about 0.35 (mostly under 0.2), so the 0.12 m step rule holds over a 0.65 m
+    footprint almost anywhere. The gate and log sizes are chosen for the default team (D 1.2 m,
+    0.65 x 0.30 m footprints, 0.12 m step, 0.42 m mounts, 0.03 m clearance): the comments give
+    the bound each range must respect.
     """
 
     size_m: float = 16.0                     # m, map side (square map)
@@ -70,9 +74,8 @@ class TerrainConfig:
     axis_center_jitter_m: float = 1.0        # m, +- of the axis centre from the map's, per axis
     wall_height_m: Range = (0.8, 1.5)        # m above the local ground
     wall_thickness_m: Range = (0.3, 0.5)     # m
-    barrier_offset_m: float = 1.0            # m, |s| of a lone barrier from the axis centre, at most
-    barrier_gap_m: Range = (2.0, 3.0)        # m, free space along the axis between the two
-                                             # barriers of "straddle+alley" (room to turn)
+    barrier_offset_m: float = 1.0            # m, |s| of a lone barrier from the axis centre, max
+    barrier_gap_m: Range = (2.0, 3.0)        # m, "straddle+alley": free ground between barriers
     gate_edge_clearance_m: float = 3.0       # m, a gate's centre to the map's edges, at least
     alley_width_m: Range = (0.55, 1.2)       # m, free width (< 1.50 m side-by-side width)
     alley_length_m: Range = (1.5, 2.5)       # m, corridor walls' length along the axis
@@ -80,6 +83,8 @@ class TerrainConfig:
     log_height_m: Range = (0.15, 0.32)       # m above the local ground (> 0.12 step, < 0.39)
     log_width_m: Range = (0.2, 0.6)          # m, across the axis (< 0.90 m between footprints)
     log_length_m: Range = (1.5, 2.5)         # m, along the axis
+    log_step_rise_m: float = 0.15            # m, least rise of a log over any ground within
+    log_step_reach_m: float = 0.4            # this (> footprint half-diagonal): no step onto it
     gate_keepout_m: float = 2.0              # m around a gate kept free of rocks/ramps/NaN
     # --- clutter (every scenario)
     rock_count: Tuple[int, int] = (2, 6)
@@ -91,8 +96,8 @@ class TerrainConfig:
     ramp_slope_deg: Range = (4.0, 10.0)      # deg, side slope (<= 10)
     unknown_patch_count: Tuple[int, int] = (0, 3)
     unknown_patch_radius_m: Range = (0.15, 0.4)  # m
-    central_rock_spread_m: float = 1.5       # m, "open": the first rock within +- this of the
-                                             # axis centre (between most starts and goals)
+    central_rock_spread_m: float = 1.5       # m, "open": the first rock lies within +- this of
+    #                                          the axis centre (between most starts and goals)
     placement_tries: int = 30                # random spots tried per obstacle before skipping it
     # --- tasks
     start_goal_distance_m: Range = (8.0, 14.0)  # m, payload centre to payload centre
@@ -177,7 +182,8 @@ def _plan_barriers(rng: np.random.Generator, config: TerrainConfig, scenario: st
         lat = rng.uniform(lo, hi) if hi > lo else 0.5 * (lo + hi)
         gate = point + lat * v
         barriers.append(replace(draft, offset=float(s), lateral=float(lat),
-                                chord=line_chord(point, v, corner, config.size_m),
+                                chord=line_chord(point, v, corner - draft.wall_thickness,
+                                                 config.size_m + 2.0 * draft.wall_thickness),
                                 gate_center=(float(gate[0]), float(gate[1]))))
     return tuple(barriers)
 
@@ -241,7 +247,8 @@ def _build(seed: int, config: TerrainConfig, scenario: Optional[str]
                 _u(rng, config.ramp_height_m), math.radians(_u(rng, config.ramp_slope_deg))))
     elevation = ground.copy()
     for b in barriers:
-        obstacles.extend(draw_barrier(elevation, ground, smooth, gx, gy, b, yaw))
+        obstacles.extend(draw_barrier(elevation, ground, smooth, gx, gy, b, yaw, res,
+                                      config.log_step_reach_m, config.log_step_rise_m))
     for k in range(_count(rng, config.rock_count)):
         radius = _u(rng, config.rock_radius_m)
         near = center if (scenario == "open" and k == 0) else None
@@ -289,7 +296,9 @@ def generate_tasks(seed: int, config: Optional[TerrainConfig] = None, n_tasks: i
     Each task's start and goal payload poses are ``start_goal_distance_m`` apart, at least
     ``edge_margin_m`` inside the map, on opposite sides of every barrier, and valid by SPEC
     section 2 (``evaluate_states``): the start side-by-side (both robots facing psi + pi/2),
-    the goal side-by-side or in line. Tasks carry the map's scenario label.
+    the goal side-by-side or in line; both robots stand on the ground (not on top of a wall,
+    log or rock). Tasks carry the map's scenario label. The map does not depend on
+    ``n_tasks``, and the tasks for n are the first n of those for any larger count.
 
     Raises:
         TerrainGenerationError: no ``n_tasks`` valid tasks within ``max_sampling_rounds``.

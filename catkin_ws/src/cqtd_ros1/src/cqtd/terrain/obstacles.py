@@ -43,7 +43,8 @@ class Barrier:
             "straddle" (gate wider than the team, a low log along the axis in its middle).
         offset: s, m along the travel axis from the layout's axis centre to the wall's centreline.
         lateral: l, m from the axis to the gate's centre (positive left of the travel direction).
-        chord: (l_lo, l_hi), m: where the wall's centreline enters and leaves the map.
+        chord: (l_lo, l_hi), m: where the wall's centreline enters and leaves the map grown by
+            the wall's thickness on every side (so the wall's ends lie wholly off the map).
         gate_center: (x, y) of the gate's centre, m.
         gate_width: free width of the gate between the walls, m.
         depth: along the axis, m: the corridor walls' length ("alley") or the log's ("straddle").
@@ -120,10 +121,11 @@ def rectangle_mask(gx: np.ndarray, gy: np.ndarray, ob: Obstacle) -> np.ndarray:
     return (np.abs(lx) <= 0.5 * ob.length) & (np.abs(ly) <= 0.5 * ob.width)
 
 
-def _at(center: Tuple[float, float], yaw: float, s: float, l: float) -> Tuple[float, float]:
-    """The point s along and l left of ``yaw`` from ``center``."""
-    c, sn = math.cos(yaw), math.sin(yaw)
-    return (center[0] + c * s - sn * l, center[1] + sn * s + c * l)
+def _at(center: Tuple[float, float], yaw: float, along: float, left: float
+        ) -> Tuple[float, float]:
+    """The point ``along`` (m) ahead and ``left`` (m) to the left of ``yaw`` from ``center``."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return (center[0] + c * along - s * left, center[1] + s * along + c * left)
 
 
 def barrier_obstacles(b: Barrier, travel_yaw: float) -> List[Obstacle]:
@@ -132,8 +134,8 @@ def barrier_obstacles(b: Barrier, travel_yaw: float) -> List[Obstacle]:
     half_gate = 0.5 * b.gate_width
     out = []
     lo, hi = b.chord
-    for a, z in ((lo - 1.0, b.lateral - half_gate), (b.lateral + half_gate, hi + 1.0)):
-        if z > a:   # wall segments reach 1 m past the map's edge: no gap along it
+    for a, z in ((lo, b.lateral - half_gate), (b.lateral + half_gate, hi)):
+        if z > a:
             mid = _at(b.gate_center, travel_yaw, 0.0, 0.5 * (a + z) - b.lateral)
             out.append(Obstacle("wall", mid, across, z - a, b.wall_thickness, b.wall_height))
     if b.kind == "alley":
@@ -149,10 +151,15 @@ def barrier_obstacles(b: Barrier, travel_yaw: float) -> List[Obstacle]:
 
 
 def draw_barrier(elevation: np.ndarray, ground: np.ndarray, smooth: np.ndarray,
-                 gx: np.ndarray, gy: np.ndarray, b: Barrier, travel_yaw: float
-                 ) -> List[Obstacle]:
-    """Raise the barrier's walls (``ground`` + height) and log (``smooth`` + height, i.e. a flat
-    top over the hills, not the roughness) in ``elevation``; returns their ``Obstacle``s."""
+                 gx: np.ndarray, gy: np.ndarray, b: Barrier, travel_yaw: float,
+                 resolution: float, log_reach: float, log_rise: float) -> List[Obstacle]:
+    """Raise the barrier's walls (``ground`` + height) and log in ``elevation``.
+
+    The log's top follows the hills (``smooth`` + log height, no roughness) but stays at least
+    ``log_rise`` (m) above all ``ground`` within ``log_reach`` (m) of each of its cells, so that
+    on a slope, too, no robot whose footprint touches the log stands within a step of it.
+    Returns the barrier's ``Obstacle``s.
+    """
     obstacles = barrier_obstacles(b, travel_yaw)
     for ob in obstacles:
         if ob.kind == "wall":
@@ -160,8 +167,24 @@ def draw_barrier(elevation: np.ndarray, ground: np.ndarray, smooth: np.ndarray,
             elevation[mask] = ground[mask] + ob.height
         elif ob.kind == "log":
             mask = rectangle_mask(gx, gy, ob)
-            elevation[mask] = np.maximum(elevation[mask], smooth[mask] + ob.height)
+            top = np.maximum(smooth[mask] + ob.height,
+                             _disc_max(ground, mask, log_reach / resolution) + log_rise)
+            elevation[mask] = np.maximum(elevation[mask], top)
     return obstacles
+
+
+def _disc_max(grid: np.ndarray, mask: np.ndarray, radius_cells: float) -> np.ndarray:
+    """[K] the maximum of ``grid`` within ``radius_cells`` of each of the K ``mask`` cells."""
+    r = int(math.ceil(radius_cells))
+    iy, ix = np.nonzero(mask)
+    out = np.full(iy.shape, -np.inf)
+    ny, nx = grid.shape
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            if dx * dx + dy * dy <= radius_cells * radius_cells:
+                jy, jx = np.clip(iy + dy, 0, ny - 1), np.clip(ix + dx, 0, nx - 1)
+                out = np.maximum(out, grid[jy, jx])
+    return out
 
 
 def gate_keepout(b: Barrier, travel_yaw: float, p: np.ndarray, margin: float) -> bool:
