@@ -9,7 +9,7 @@ type or an out-of-range value is a ``CalibrationError`` naming the file and the 
 import math
 import os
 from dataclasses import dataclass
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import yaml
@@ -25,7 +25,7 @@ class CalibrationError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class VelocityLimits(_Strict):
@@ -86,7 +86,8 @@ class Payload(_Strict):
 class TeamConfig(_Strict):
     """calibration/team.yaml."""
 
-    robots: Tuple[str, str]
+    robots: List[str] = Field(min_length=2, max_length=2,
+                              description="robot 1 and robot 2, each with <name>.yaml")
     payload: Payload
 
 
@@ -97,7 +98,8 @@ def _load_yaml(path: str) -> Dict[str, Any]:
         with open(path) as f:
             data = yaml.safe_load(f)
     except yaml.YAMLError as err:
-        raise CalibrationError("%s: not valid YAML (%s)" % (path, err)) from err
+        raise CalibrationError("%s: not valid YAML (%s)"
+                               % (path, " ".join(str(err).split()))) from err
     if not isinstance(data, dict):
         raise CalibrationError("%s: expected a mapping of keys at the top level" % path)
     return data

@@ -54,7 +54,7 @@ def cmd_plan(args) -> int:
     from cqtd.io.task_file import load_tasks
     from cqtd.planning.registry import make_planner
     from cqtd.team.constraints import describe, evaluate_states
-    from cqtd.team.kinematics import mounts_from_payload
+    from cqtd.team.kinematics import closed_chain_robots
     import numpy as np
 
     geom = _geometry(args)
@@ -63,8 +63,8 @@ def cmd_plan(args) -> int:
     if args.time_budget <= 0:
         raise CliError("--time-budget must be positive, got %g" % args.time_budget)
     for task in ts.tasks:
-        xy = mounts_from_payload(np.array([task.start[:2]]), np.array([task.start[2]]),
-                                 geom.mount_distance)
+        xy = closed_chain_robots(ts.map, geom, np.array([task.start[:2]]),
+                                 np.array([task.start[2]]))
         bad = int(evaluate_states(ts.map, geom, xy, np.array([task.start_headings])).violations[0])
         if bad:
             raise CliError("%s: task %d: the start is in collision (%s)"

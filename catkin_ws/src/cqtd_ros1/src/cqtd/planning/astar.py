@@ -29,7 +29,7 @@ from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan, PlanResult
 from cqtd.planning.cspace import FORMATION_OFFSET, LatticeCSpace, build_cspace
 from cqtd.team.constraints import check_segments, describe, evaluate_states
-from cqtd.team.kinematics import mounts_from_payload
+from cqtd.team.kinematics import closed_chain_robots, mounts_from_payload
 from cqtd.team.timing import parametrise, segment_min_times
 from cqtd.terrain.elevation_map import ElevationMap
 
@@ -98,8 +98,9 @@ class AStarPlanner:
 
     def _plan(self, emap: ElevationMap, task: Task, deadline: float):
         geom = self.geom
-        start_xy = mounts_from_payload(np.array([task.start[:2]]), np.array([task.start[2]]),
-                                       geom.mount_distance)
+        # The task's robots stand where the closed chain puts them (SPEC 3).
+        start_xy = closed_chain_robots(emap, geom, np.array([task.start[:2]]),
+                                       np.array([task.start[2]]))
         start_yaw = np.array([task.start_headings], dtype=np.float64)
         first = evaluate_states(emap, geom, start_xy, start_yaw)
         if first.violations[0]:
@@ -136,8 +137,8 @@ class AStarPlanner:
         c = xy[-1].mean(axis=0)
         if math.hypot(gx - c[0], gy - c[1]) < 1e-6 and abs(dyaw) < 1e-9:
             return xy, yaw
-        goal_xy = mounts_from_payload(np.array([[gx, gy]]), np.array([cur_yaw + dyaw]),
-                                      self.geom.mount_distance)
+        goal_xy = closed_chain_robots(emap, self.geom, np.array([[gx, gy]]),
+                                      np.array([cur_yaw + dyaw]))
         goal_yaw = (yaw[-1] + dyaw)[None]
         if check_segments(emap, self.geom, xy[-1:], yaw[-1:], goal_xy, goal_yaw).violations[0]:
             return xy, yaw
@@ -164,8 +165,9 @@ class _Search:
         self._move_cost = self._move_costs()
         self._starts = self._start_vertices()
         if not self._starts:
-            raise _Failure("no lattice vertex near the start can be reached: the start is "
-                           "too close to obstacles for the search lattice")
+            raise _Failure("no lattice vertex near the start can be reached: the start is too "
+                           "close to obstacles, or on a slope along the payload axis steeper "
+                           "than the lattice's planar mount span allows (about 13 deg)")
 
     # state = ((b * 2 + m) * ny + jy) * nx + jx
     def decode(self, s: int) -> Tuple[int, int, int, int]:

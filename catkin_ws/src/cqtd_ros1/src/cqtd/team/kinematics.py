@@ -70,7 +70,7 @@ def team_pose(emap: ElevationMap, geom: TeamGeometry, robots_xy: np.ndarray,
 
 
 def closed_chain_robots(emap: ElevationMap, geom: TeamGeometry, center_xy: np.ndarray,
-                        yaw: np.ndarray, iterations: int = 3) -> np.ndarray:
+                        yaw: np.ndarray, iterations: int = 8) -> np.ndarray:
     """Robots' positions [N, 2, 2] that hold the payload at ``center_xy`` [N, 2], ``yaw`` [N].
 
     The planar span s solves s^2 + (z_b(s) - z_a(s))^2 = D^2 (the 3-D mount distance is D on a

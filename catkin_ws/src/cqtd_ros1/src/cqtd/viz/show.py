@@ -79,7 +79,8 @@ def draw_plan(path: str, emap: ElevationMap, geom: TeamGeometry, task: Task,
     ax.set_title(title or "task %d" % task.index)
     ax2.set_xlabel("payload path (m)")
     ax2.set_ylabel("height (m)")
-    ax2.legend(loc="best", fontsize=8)
+    if plan is not None and len(plan):
+        ax2.legend(loc="best", fontsize=8)
     ax2.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -1,0 +1,189 @@
+"""cqtd.cli: the command line end to end on temporary files; bad input is exit 2 and one line."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from cqtd.cli import main
+from cqtd.io.task_file import Task, load_tasks, save_tasks
+
+from team_maps import build_map
+
+PSI = -0.5 * math.pi
+
+
+def small_task_file(path, starts=((2.0, 4.0, PSI),), terrain=None):
+    """An 8 m flat (or ``terrain``) map with tasks 4 m along +x from each start."""
+    emap = build_map((8.0, 8.0), 0.1, origin=(0.05, 0.05), terrain=terrain)
+    tasks = [Task(start=s, goal=(s[0] + 4.0, s[1], float("nan")),
+                  start_headings=(s[2] + 0.5 * math.pi,) * 2, index=i)
+             for i, s in enumerate(starts)]
+    save_tasks(str(path), emap, tasks)
+    return str(path)
+
+
+def assert_one_line_error(capsys, rc, *words):
+    err = capsys.readouterr().err
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("cqtd: error: ")
+    for w in words:
+        assert w in lines[0]
+    assert "Traceback" not in err
+
+
+def test_terrain_plan_check_show(tmp_path, capsys):
+    tasks = str(tmp_path / "map.npz")
+    plan = str(tmp_path / "plan.json")
+    png = str(tmp_path / "plan.png")
+    assert main(["terrain", "--out", tasks, "--tasks", "2", "--seed", "3",
+                 "--scenario", "open", "--resolution", "0.2"]) == 0
+    ts = load_tasks(tasks)
+    assert len(ts.tasks) == 2 and ts.map.resolution == pytest.approx(0.2)
+    assert all(t.scenario == "open" for t in ts.tasks)
+    assert main(["plan", "--tasks", tasks, "--out", plan, "--time-budget", "20"]) == 0
+    doc = json.loads(open(plan).read())
+    assert doc["format"] == "cqtd-plan/1" and doc["planner"] == "astar"
+    assert [t["success"] for t in doc["tasks"]] == [True, True]
+    capsys.readouterr()
+    assert main(["check", tasks, plan]) == 0
+    out = capsys.readouterr().out
+    assert "summary: 2 / 2 plans valid" in out
+    assert main(["show", tasks, plan, "--task", "1", "--out", png]) == 0
+    with open(png, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_terrain_writes_a_folder_of_maps(tmp_path):
+    out = tmp_path / "maps"
+    assert main(["terrain", "--out", str(out), "--maps", "2", "--tasks", "1", "--seed", "5",
+                 "--scenario", "open", "--resolution", "0.2"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["map_5.npz", "map_6.npz"]
+
+
+@pytest.fixture
+def planned(tmp_path):
+    """A small task file and its astar plan file."""
+    tasks = small_task_file(tmp_path / "tasks.npz")
+    plan = str(tmp_path / "plan.json")
+    assert main(["plan", "--tasks", tasks, "--out", plan, "--time-budget", "20"]) == 0
+    return tasks, plan
+
+
+def test_check_exits_1_for_a_tampered_plan(planned, capsys):
+    tasks, plan = planned
+    assert main(["check", tasks, plan]) == 0
+    doc = json.loads(open(plan).read())
+    states = doc["tasks"][0]["states"]
+    assert len(states) >= 2
+    states[-1]["robots"][1][0] += 0.5                 # stretch the chain at the goal
+    with open(plan, "w") as f:
+        json.dump(doc, f)
+    capsys.readouterr()
+    assert main(["check", tasks, plan]) == 1
+    out = capsys.readouterr().out
+    assert "INVALID" in out and "summary: 0 / 1 plans valid" in out
+
+
+def test_check_exits_1_for_a_missing_entry(planned, capsys):
+    tasks, plan = planned
+    doc = json.loads(open(plan).read())
+    doc["tasks"] = []
+    with open(plan, "w") as f:
+        json.dump(doc, f)
+    assert main(["check", tasks, plan]) == 1
+    assert "no entry" in capsys.readouterr().out
+
+
+def test_show_without_a_plan(tmp_path, capsys):
+    tasks = small_task_file(tmp_path / "tasks.npz")
+    png = tmp_path / "map.png"
+    assert main(["show", tasks, "--out", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert_one_line_error(capsys, main(["show", tasks, "--task", "3", "--out", str(png)]),
+                          "--task 3")
+
+
+def test_missing_task_file(tmp_path, capsys):
+    missing = str(tmp_path / "none.npz")
+    rc = main(["plan", "--tasks", missing, "--out", str(tmp_path / "p.json")])
+    assert_one_line_error(capsys, rc, missing)
+
+
+def test_task_file_without_goals(tmp_path, capsys):
+    path = str(tmp_path / "tasks.npz")
+    np.savez(path, elevation=np.zeros((20, 20), np.float32), resolution=0.1,
+             origin=np.array([0.05, 0.05]), starts=np.array([[1.0, 1.0, 0.0]]))
+    rc = main(["plan", "--tasks", path, "--out", str(tmp_path / "p.json")])
+    assert_one_line_error(capsys, rc, "goals")
+
+
+def test_nan_in_starts(tmp_path, capsys):
+    path = small_task_file(tmp_path / "tasks.npz", starts=((2.0, 4.0, PSI), (2.0, 5.0, PSI)))
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["starts"][1, 1] = np.nan
+    np.savez(path, **arrays)
+    rc = main(["plan", "--tasks", path, "--out", str(tmp_path / "p.json")])
+    assert_one_line_error(capsys, rc, "starts", "task 1")
+
+
+def test_start_in_collision(tmp_path, capsys):
+    path = small_task_file(tmp_path / "tasks.npz",
+                           terrain=lambda x, y: np.where(np.hypot(x - 2.0, y - 4.0) < 0.3, 0.8, 0.0))
+    out = tmp_path / "p.json"
+    rc = main(["plan", "--tasks", path, "--out", str(out)])
+    assert_one_line_error(capsys, rc, "task 0", "collision")
+    assert not out.exists()
+
+
+def test_unknown_planner(tmp_path, capsys):
+    path = small_task_file(tmp_path / "tasks.npz")
+    rc = main(["plan", "--tasks", path, "--planner", "warp-drive", "--out", str(tmp_path / "p")])
+    assert_one_line_error(capsys, rc, "warp-drive", "astar")
+
+
+def test_bad_time_budget(tmp_path, capsys):
+    path = small_task_file(tmp_path / "tasks.npz")
+    rc = main(["plan", "--tasks", path, "--time-budget", "0", "--out", str(tmp_path / "p")])
+    assert_one_line_error(capsys, rc, "--time-budget")
+
+
+def test_corrupt_plan_file(tmp_path, capsys):
+    tasks = small_task_file(tmp_path / "tasks.npz")
+    plan = tmp_path / "plan.json"
+    plan.write_bytes(b"\x00\xff not json {")
+    assert_one_line_error(capsys, main(["check", tasks, str(plan)]), str(plan))
+
+
+def test_bad_calibration_folder(tmp_path, capsys):
+    tasks = small_task_file(tmp_path / "tasks.npz")
+    rc = main(["--calibration", str(tmp_path), "plan", "--tasks", tasks,
+               "--out", str(tmp_path / "p.json")])
+    assert_one_line_error(capsys, rc, "team.yaml")
+
+
+def test_unknown_scenario(tmp_path, capsys):
+    rc = main(["terrain", "--out", str(tmp_path / "t.npz"), "--scenario", "lava"])
+    assert_one_line_error(capsys, rc, "lava")
+
+
+def test_valid_start_on_a_slope_is_not_rejected(tmp_path, capsys, geom):
+    """SPEC 3: robot positions follow from the payload pose; with the closed chain (3-D mount
+    distance D, as the terrain generator places them) this start is valid by SPEC 2, so it is
+    no "bad input". Along the payload axis the slope is 0.24: a planar span of D would stretch
+    the 3-D mount distance to 1.234 m, beyond the 0.03 m tolerance."""
+    from cqtd.team.constraints import evaluate_states
+    from cqtd.team.kinematics import robots_from_payload_pose
+
+    path = small_task_file(tmp_path / "tasks.npz", terrain=lambda x, y: 0.24 * y)
+    ts = load_tasks(path)
+    task = ts.tasks[0]
+    xy = robots_from_payload_pose(ts.map, geom, task.start)
+    assert evaluate_states(ts.map, geom, xy[None], np.array([task.start_headings])).valid[0]
+    rc = main(["plan", "--tasks", path, "--out", str(tmp_path / "p.json")])
+    err = capsys.readouterr().err
+    assert rc == 0, err
