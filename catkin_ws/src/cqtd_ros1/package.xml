@@ -6,9 +6,8 @@
     ROS 1 nodes of CQTD (Collaborative Quadruped Transportation with Constrained Diffusion): thin
     adapters over the ROS-free core `cqtd`, which lives in src/cqtd and is installed by pip (pyproject.toml).
   </description>
-  <!-- TODO: real maintainer and license -->
   <maintainer email="cqtd@example.com">CQTD maintainers</maintainer>
-  <license>TODO</license>
+  <license>Proprietary</license>
 
   <buildtool_depend>catkin</buildtool_depend>
   <depend>rospy</depend>  <!-- also find_package()-ed in CMakeLists.txt -->

@@ -6,9 +6,8 @@
     Bridge between the CQTD team nodes and CHAMP on a Unitree Go1, one per robot namespace: command
     watchdog (zero cmd_vel when commands go stale), odometry, IMU and pose relays.
   </description>
-  <!-- TODO: real maintainer and license -->
   <maintainer email="cqtd@example.com">CQTD maintainers</maintainer>
-  <license>TODO</license>
+  <license>Proprietary</license>
 
   <buildtool_depend>catkin</buildtool_depend>
 

@@ -43,7 +43,7 @@ MOVES = ([(dx, dy, 0, 0) for dx, dy in _TRANSLATIONS]
 
 @dataclass(frozen=True)
 class AStarConfig:
-    """Search settings (documented in ``config/planner.yaml``).
+    """Search settings (the defaults are what `cqtd plan` and the benchmark use).
 
     Attributes:
         step_m: lattice spacing of the payload centre, m; rounded to whole map cells.
