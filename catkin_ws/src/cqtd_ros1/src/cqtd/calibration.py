@@ -130,7 +130,7 @@ def load_team_config(path: str) -> TeamConfig:
     return _parse(TeamConfig, path)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class TeamGeometry:
     """Everything the team model needs, as plain numbers (SI units).
 

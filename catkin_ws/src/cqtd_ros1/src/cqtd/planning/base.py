@@ -14,7 +14,7 @@ except ImportError:  # pragma: no cover
     from typing_extensions import Protocol, runtime_checkable  # type: ignore
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class Plan:
     """A time-stamped team trajectory of L states in the map frame.
 
@@ -42,7 +42,7 @@ class Plan:
         return float(self.times[-1]) if len(self.times) else 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class PlanResult:
     """What a planner returns for one task.
 

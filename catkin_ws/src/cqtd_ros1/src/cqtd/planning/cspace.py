@@ -29,7 +29,7 @@ IN_LINE = 1
 FORMATION_OFFSET = (0.5 * math.pi, 0.0)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class LatticeCSpace:
     """Vertex validity of one map's lattice.
 

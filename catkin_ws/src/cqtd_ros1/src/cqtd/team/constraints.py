@@ -35,7 +35,7 @@ class Violation(IntEnum):
     JOINT_YAW = 5           # a robot's heading beyond the ball-joint limit (when configured)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class StateCheck:
     """Per-state outcome of ``evaluate_states`` (arrays lead with N).
 
@@ -162,7 +162,7 @@ def interpolate_segments(xy0: np.ndarray, yaw0: np.ndarray, xy1: np.ndarray, yaw
     return seg, xy, yaw
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class SegmentCheck:
     """Per-segment outcome of ``check_segments`` (arrays [M]).
 

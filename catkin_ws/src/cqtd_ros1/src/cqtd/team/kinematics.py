@@ -18,7 +18,7 @@ from cqtd.calibration import TeamGeometry
 from cqtd.terrain.elevation_map import ElevationMap
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class TeamPose:
     """The full 3-D team configuration of N states (all arrays lead with N).
 

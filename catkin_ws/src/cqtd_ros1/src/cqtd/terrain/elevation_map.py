@@ -16,7 +16,7 @@ class MapError(ValueError):
     """A malformed elevation map (shape, resolution, origin, layout)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class ElevationMap:
     """An elevation grid in the map frame.
 
