@@ -22,3 +22,19 @@ def geom():
     from cqtd.calibration import default_geometry
 
     return default_geometry()
+
+
+@pytest.fixture(scope="session")
+def ros_master(ros_dirs_in_tmp):
+    """One real roscore for the whole session (rospy can join one master per process), and this
+    test process joined to it as a node. Tests start their nodes with ``ros_master.start_node``
+    in their own namespace and stop them at the end (``stop_node``)."""
+    import rospy
+
+    from ros_harness import RosMaster
+
+    master = RosMaster(str(ros_dirs_in_tmp))
+    rospy.init_node("pytest", anonymous=True, disable_signals=True)
+    yield master
+    rospy.signal_shutdown("tests done")
+    master.shutdown()
