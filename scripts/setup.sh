@@ -78,7 +78,8 @@ if [ -L "$top" ] && ! [ -e "$top" ] && [ -f "$noetic_top" ]; then
   ln -sfn "$noetic_top" "$top"
 fi
 mapfile -t ws_inputs < <(find "$WS/src" -type f \( -name package.xml -o -name CMakeLists.txt \
-  -o -name setup.py -o -name '*.msg' -o -name '*.srv' -o -name '*.action' -o -name CATKIN_IGNORE \) | sort)
+  -o -name setup.py -o -name '*.msg' -o -name '*.srv' -o -name '*.action' -o -name CATKIN_IGNORE \
+  -o -path '*/nodes/*' \) | sort)   # node scripts: catkin makes a relay per script
 ws_hash="$(stamp_key "$PY" "${ws_inputs[@]}")"
 if stamp_ok catkin "$ws_hash" && [ -f "$WS/devel/setup.bash" ]; then
   log "catkin: workspace up to date (skipped)"

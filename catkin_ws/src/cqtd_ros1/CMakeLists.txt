@@ -17,9 +17,14 @@ generate_messages(DEPENDENCIES std_msgs geometry_msgs actionlib_msgs)
 
 catkin_package(CATKIN_DEPENDS rospy message_runtime std_msgs geometry_msgs actionlib_msgs)
 
-# --- Node scripts (none yet) --------------------------------------------------------------------
-# catkin_install_python(PROGRAMS nodes/<node>
-#   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+# --- Node scripts -------------------------------------------------------------------------------
+# Every executable in nodes/; catkin writes a relay into devel/lib/<pkg>/ that runs it with the
+# interpreter given to catkin_make (the venv), which is what rosrun and roslaunch start.
+file(GLOB NODE_SCRIPTS ${PROJECT_SOURCE_DIR}/nodes/*)
+if(NODE_SCRIPTS)
+  catkin_install_python(PROGRAMS ${NODE_SCRIPTS} DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+endif()
+install(DIRECTORY launch config DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION} OPTIONAL)
 
 # --- Tests --------------------------------------------------------------------------------------
 if(CATKIN_ENABLE_TESTING)

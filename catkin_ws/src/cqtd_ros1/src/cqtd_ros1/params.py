@@ -1,0 +1,47 @@
+"""Node parameters: a node's private params parsed once into the core's validated config model.
+
+Every node keeps its settings in a YAML file under config/ (loaded into its private namespace by
+the launch file) and describes them with a pydantic model in the ROS-free core. ``load_config``
+reads ``~`` and validates it: an unknown key, a missing key or an out-of-range value is a
+``ConfigError`` naming the node and key, raised at start-up -- never a surprise in the field.
+"""
+
+from typing import Any, Dict, Type, TypeVar
+
+import rospy
+from pydantic import BaseModel, ValidationError
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class ConfigError(ValueError):
+    """A node's parameters do not match its config model."""
+
+
+def private_params(ignore=("rosdistro", "roslaunch", "run_id", "rosversion")) -> Dict[str, Any]:
+    """All of this node's private params as a dict (launch-level extras dropped)."""
+    ns = rospy.get_name() + "/"
+    out: Dict[str, Any] = {}
+    for name in rospy.get_param_names():
+        if name.startswith(ns):
+            key = name[len(ns):].split("/")[0]
+            if key not in ignore and key not in out:
+                out[key] = rospy.get_param("~" + key)
+    return out
+
+
+def parse_config(model: Type[M], data: Dict[str, Any], where: str) -> M:
+    """Validate ``data`` against ``model``; errors name ``where`` and the key."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        first = err.errors()[0]
+        key = ".".join(str(p) for p in first["loc"]) or "(top level)"
+        msg = {"missing": "missing key", "extra_forbidden": "unknown key"}.get(first["type"],
+                                                                               first["msg"])
+        raise ConfigError("%s: parameter '%s': %s" % (where, key, msg)) from err
+
+
+def load_config(model: Type[M]) -> M:
+    """This node's private params validated against ``model``."""
+    return parse_config(model, private_params(), rospy.get_name())
