@@ -45,3 +45,13 @@ def parse_config(model: Type[M], data: Dict[str, Any], where: str) -> M:
 def load_config(model: Type[M]) -> M:
     """This node's private params validated against ``model``."""
     return parse_config(model, private_params(), rospy.get_name())
+
+
+def robot_namespace(name: str) -> str:
+    """A robot's namespace for a team-level node: absolute names stay, relative names resolve
+    beside the node's own namespace (``/team`` -> ``/go1_a``; ``/t1/team`` -> ``/t1/go1_a``),
+    so a whole team graph can be pushed down one namespace for tests."""
+    if name.startswith("/"):
+        return name.rstrip("/")
+    parent = rospy.get_namespace().rstrip("/").rsplit("/", 1)[0]
+    return parent + "/" + name.strip("/")

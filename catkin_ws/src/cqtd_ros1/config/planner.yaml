@@ -1,0 +1,28 @@
+# team_planner_node (in /team): plans the transport and runs the team's shared progress clock.
+# Loaded into the node's private namespace; every key optional (the defaults below), unknown keys
+# are errors at start-up. SI units.
+
+planner: astar            # planner name: astar (cqtd, rrtstar, dqn later); default astar
+time_budget: 10.0         # s per planning call when the goal gives none; default 10, range (0, 600]
+replan_deviation: 0.5     # m: replan when a robot is this far from its reference; default 0.5, range (0, 5]
+replan_cooldown: 3.0      # s: least time between replans; default 3, range [0, 60]
+max_replans: 10           # replans per goal; default 10, range [0, 1000]
+goal_tolerance: 0.2       # m: the payload centre this close to the goal ends the goal; default 0.2, range (0, 1]
+goal_yaw_tolerance_deg: 15.0  # deg: and its yaw this close, when the goal has one; default 15, range (0, 180]
+
+# The shared progress clock: full speed while both robots lag less than lag_ok, held at lag_stop.
+progress:
+  lag_ok: 0.10            # m; default 0.10, range (0, 2]
+  lag_stop: 0.30          # m; default 0.30, range (0, 5], > lag_ok
+  goal_tolerance: 0.15    # m: each robot this close to its last planned pose ends the plan; default 0.15
+  max_step: 0.2           # s: longest time step integrated at once (after a stall); default 0.2
+
+robots: [go1_a, go1_b]    # robot 1, robot 2 namespaces; default [go1_a, go1_b]
+calibration_dir: ""       # folder with team.yaml and <robot>.yaml; "" = the repository's calibration/
+map_file: ""              # SPEC 3 .npz map for sims and tests; "" = subscribe to map_topic
+map_topic: /elevation_map # grid_map_msgs/GridMap topic (decoded even without grid_map_msgs installed)
+map_layer: elevation      # layer to plan on; default elevation
+rate: 20.0                # Hz, progress clock and team state; default 20, range [5, 100]
+pose_timeout: 0.3         # s: older fused poses hold the clock; default 0.3, range (0, 5]
+safety_timeout: 0.3       # s: a /team/safety older than this counts as STOP; default 0.3
+wait_for_inputs: 5.0      # s a new goal waits for a map and both robots' poses; default 5, range [0, 60]

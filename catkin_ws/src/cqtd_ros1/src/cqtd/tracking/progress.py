@@ -1,0 +1,82 @@
+"""The team's one shared progress clock along a plan (team synchronisation).
+
+Both trackers follow the reference at ``t_ref``. The clock advances at ``rate`` = 1 while both
+robots are close to their references and slows linearly to 0 as the worse of the two lags
+behind, so a lagging robot holds the whole team back and the rigid payload is never stretched:
+
+    rate = clip((lag_stop - lag) / (lag_stop - lag_ok), 0, 1),   lag = max_i |p_i - r_i(t_ref)|
+
+``t_ref`` never runs past the plan's duration; the plan is done once ``t_ref`` reached the end
+and both robots are within ``goal_tolerance`` of their final references.
+"""
+
+from typing import Optional
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class ProgressConfig(BaseModel):
+    """Progress-clock settings (config/planner.yaml, key ``progress``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    lag_ok: float = Field(0.10, gt=0.0, le=2.0, description="m: full speed up to this lag")
+    lag_stop: float = Field(0.30, gt=0.0, le=5.0, description="m: the clock holds at this lag")
+    goal_tolerance: float = Field(0.15, gt=0.0, le=1.0,
+                                  description="m: each robot this close to its last state")
+    max_step: float = Field(0.2, gt=0.0, le=1.0,
+                            description="s: longest wall-clock step integrated at once")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "ProgressConfig":
+        if self.lag_stop <= self.lag_ok:
+            raise ValueError("lag_stop (%g) must exceed lag_ok (%g)" % (self.lag_stop, self.lag_ok))
+        return self
+
+
+class ProgressClock:
+    """Integrates ``t_ref`` (s along the plan) from wall/sim time ``now`` (s)."""
+
+    def __init__(self, config: ProgressConfig = ProgressConfig()):
+        self.cfg = config
+        self.t_ref = 0.0
+        self.rate = 0.0
+        self.duration = 0.0
+        self.done = False
+        self._last: Optional[float] = None
+
+    def reset(self, now: float, duration: float) -> None:
+        """Start a new plan of ``duration`` s at ``now``."""
+        self.t_ref = 0.0
+        self.rate = 0.0
+        self.duration = float(duration)
+        self.done = False
+        self._last = float(now)
+
+    def rate_for(self, lag: float) -> float:
+        c = self.cfg
+        if not lag == lag:     # NaN: unknown lag holds the clock
+            return 0.0
+        return min(1.0, max(0.0, (c.lag_stop - lag) / (c.lag_stop - c.lag_ok)))
+
+    def update(self, now: float, lag: float, final_errors_ok: bool = False) -> float:
+        """Advance to ``now`` given the worse robot's lag (m); returns ``t_ref``.
+
+        ``final_errors_ok``: both robots are within ``goal_tolerance`` of their final states
+        (checked by the caller, who knows the poses); with ``t_ref`` at the end it ends the plan.
+        """
+        if self._last is None:
+            self._last = float(now)
+        dt = min(max(0.0, float(now) - self._last), self.cfg.max_step)
+        self._last = float(now)
+        self.rate = 0.0 if self.done else self.rate_for(lag)
+        self.t_ref = min(self.duration, self.t_ref + self.rate * dt)
+        if self.t_ref >= self.duration and final_errors_ok:
+            self.done = True
+            self.rate = 0.0
+        return self.t_ref
+
+    def hold(self, now: float) -> None:
+        """Keep ``t_ref`` (paused, stopped or no fresh poses) while time passes."""
+        self._last = float(now)
+        self.rate = 0.0

@@ -1,0 +1,158 @@
+"""team_planner_node against the real roscore: goals through the action, plans on a file or a
+GridMap topic, the shared progress clock, and bad input (goal off the map, all-NaN map)."""
+
+import math
+import os
+
+import actionlib
+import numpy as np
+import pytest
+import rospy
+import yaml
+from geometry_msgs.msg import Pose2D
+from nav_msgs.msg import Odometry
+
+from cqtd.checking.checker import check_plan
+from cqtd.io.task_file import Task, save_tasks
+from cqtd.planning.executive import reference_at
+from cqtd.team.kinematics import mounts_from_payload
+from cqtd.terrain.elevation_map import ElevationMap
+from cqtd_ros1.conversions import msg_to_plan, quaternion_from_yaw
+from cqtd_ros1.gridmap import elevation_map_to_grid_map, grid_map_class
+from cqtd_ros1.msg import SafetyStatus, TeamPlan, TeamProgress, TransportAction, TransportGoal
+from ros_harness import REPO, Recorder, wait_for
+
+CONFIG = os.path.join(REPO, "catkin_ws", "src", "cqtd_ros1", "config", "planner.yaml")
+START = (2.0, 4.0, math.pi / 2)      # payload x, y, psi: side-by-side, facing -x ... +x
+GOAL = (6.0, 4.0)
+
+
+def flat_map(nan: bool = False) -> ElevationMap:
+    h = np.zeros((80, 100), np.float32)
+    if nan:
+        h[:] = np.nan
+    return ElevationMap(h, 0.1, (0.05, 0.05))
+
+
+class Team:
+    """Publishes both robots' fused odometry and the safety status, like the real graph."""
+
+    def __init__(self, ns: str, geom, xy, yaw):
+        self.pubs = [rospy.Publisher("%s/go1_%s/odometry/filtered" % (ns, r), Odometry,
+                                     queue_size=5) for r in "ab"]
+        self.safety = rospy.Publisher(ns + "/team/safety", SafetyStatus, queue_size=5)
+        self.xy, self.yaw = np.array(xy, dtype=float), np.array(yaw, dtype=float)
+        self.timer = rospy.Timer(rospy.Duration(0.05), self._tick)
+
+    def _tick(self, _evt):
+        for i, pub in enumerate(self.pubs):
+            m = Odometry()
+            m.header.stamp = rospy.Time.now()
+            m.header.frame_id = "map"
+            m.pose.pose.position.x, m.pose.pose.position.y = self.xy[i]
+            m.pose.pose.orientation = quaternion_from_yaw(self.yaw[i])
+            pub.publish(m)
+        s = SafetyStatus()
+        s.header.stamp = rospy.Time.now()
+        s.level = SafetyStatus.OK
+        self.safety.publish(s)
+
+    def stop(self):
+        self.timer.shutdown()
+
+
+def start_planner(ros_master, ns, **overrides):
+    with open(CONFIG) as f:
+        params = yaml.safe_load(f)
+    params.update(overrides)
+    rospy.set_param(ns + "/team/team_planner", params)
+    return ros_master.start_node("cqtd_ros1", "team_planner_node", "team_planner", ns + "/team")
+
+
+@pytest.fixture
+def map_file(tmp_path):
+    path = str(tmp_path / "flat.npz")
+    save_tasks(path, flat_map(), [Task(START, GOAL + (float("nan"),), (0.0, 0.0))])
+    return path
+
+
+def _client(ns):
+    client = actionlib.SimpleActionClient(ns + "/team/transport", TransportAction)
+    assert client.wait_for_server(rospy.Duration(20.0)), "no transport action server"
+    return client
+
+
+def test_plans_follows_the_clock_and_succeeds(ros_master, geom, map_file):
+    ns = "/t_planner_ok"
+    xy = mounts_from_payload(np.array([START[:2]]), np.array([START[2]]), 1.2)[0]
+    team = Team(ns, geom, xy, [START[2] + math.pi / 2] * 2)
+    plans = Recorder(ns + "/team/plan", TeamPlan)
+    progress = Recorder(ns + "/team/progress", TeamProgress)
+    proc = start_planner(ros_master, ns, map_file=map_file)
+    try:
+        client = _client(ns)
+        client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
+        wait_for(lambda: plans.last is not None, 20.0, "a plan")
+        plan = msg_to_plan(plans.last)
+        task = Task(START, GOAL + (float("nan"),), (START[2] + math.pi / 2,) * 2)
+        assert check_plan(flat_map(), geom, task, plan).valid
+        # Move the team along its reference: the shared clock advances, then the goal is done.
+        wait_for(lambda: progress.last is not None and progress.last.active
+                 and progress.last.plan_id == plans.last.plan_id, 10.0, "active progress")
+        deadline = rospy.get_time() + 40.0
+        while client.get_state() in (0, 1) and rospy.get_time() < deadline:  # PENDING, ACTIVE
+            team.xy, team.yaw = reference_at(plan, progress.last.t_ref + 0.05)
+            rospy.sleep(0.05)
+        assert progress.last.t_ref > 0.5
+        assert len(plans.msgs) == 1, "following the reference needs no replan"
+        assert client.wait_for_result(rospy.Duration(10.0))
+        result = client.get_result()
+        assert result.success, result.message
+        assert result.path_length > 3.0
+    finally:
+        team.stop()
+        ros_master.stop_node(proc)
+
+
+def test_goal_off_the_map_is_aborted_with_a_reason(ros_master, geom, map_file):
+    ns = "/t_planner_off"
+    xy = mounts_from_payload(np.array([START[:2]]), np.array([START[2]]), 1.2)[0]
+    team = Team(ns, geom, xy, [START[2] + math.pi / 2] * 2)
+    proc = start_planner(ros_master, ns, map_file=map_file)
+    try:
+        client = _client(ns)
+        client.send_goal(TransportGoal(payload_goal=Pose2D(50.0, 4.0, 0.0), any_yaw=True))
+        assert client.wait_for_result(rospy.Duration(20.0))
+        result = client.get_result()
+        assert not result.success
+        assert "off the map" in result.message
+        assert proc.poll() is None, "the node must keep running"
+    finally:
+        team.stop()
+        ros_master.stop_node(proc)
+
+
+def test_grid_map_topic_and_an_all_nan_map(ros_master, geom):
+    ns = "/t_planner_grid"
+    xy = mounts_from_payload(np.array([START[:2]]), np.array([START[2]]), 1.2)[0]
+    team = Team(ns, geom, xy, [START[2] + math.pi / 2] * 2)
+    pub = rospy.Publisher(ns + "/elevation_map", grid_map_class(), queue_size=1, latch=True)
+    plans = Recorder(ns + "/team/plan", TeamPlan)
+    proc = start_planner(ros_master, ns, map_topic=ns + "/elevation_map", wait_for_inputs=2.0)
+    try:
+        client = _client(ns)
+        pub.publish(elevation_map_to_grid_map(flat_map(nan=True)))
+        client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
+        assert client.wait_for_result(rospy.Duration(20.0))
+        assert not client.get_result().success
+        assert "all NaN" in client.get_result().message
+        pub.publish(elevation_map_to_grid_map(flat_map()))
+        rospy.sleep(0.5)
+        client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
+        wait_for(lambda: plans.last is not None, 20.0, "a plan from the GridMap")
+        assert len(plans.last.times) >= 2
+        client.cancel_goal()
+        assert proc.poll() is None
+    finally:
+        team.stop()
+        ros_master.stop_node(proc)
