@@ -95,7 +95,8 @@ else
     fi
   fi
   log "catkin: catkin_make (log: .venv/catkin_make.log)"
-  if ! (cd "$WS" && catkin_make -DPYTHON_EXECUTABLE="$PY") >"$VENV/catkin_make.log" 2>&1; then
+  # --force-cmake: re-read the CMakeLists (their file(GLOB nodes/*) picks up new node scripts).
+  if ! (cd "$WS" && catkin_make --force-cmake -DPYTHON_EXECUTABLE="$PY") >"$VENV/catkin_make.log" 2>&1; then
     tail -n 40 "$VENV/catkin_make.log" >&2
     log "catkin: catkin_make FAILED (full log: .venv/catkin_make.log)"
     exit 1

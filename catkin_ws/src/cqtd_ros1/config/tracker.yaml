@@ -1,0 +1,42 @@
+# tracker_node: one robot's plan tracker (the lower level of CQTD, paper Eqs. 5-6).
+# Loaded into the node's private namespace (<ns>/tracker_node/...) by the launch file and parsed
+# by cqtd.tracking.controller.TrackerNodeConfig: an unknown key, a wrong type or an out-of-range
+# value stops the node at start-up with the key's name. Units are SI (m, s, rad).
+#
+# robot_index is NOT set here: it is required and set per robot by the launch file
+# (0 = robot 1 = go1_a, 1 = robot 2 = go1_b); no default, so a robot never tracks the other's part.
+# Velocity limits are not set here either: they come from the robot's calibration file.
+
+# Robot calibration YAML (velocity limits). "" = the repository's calibration/<ns>.yaml, <ns> being
+# the last component of the node's namespace. Default "".
+calibration_file: ""
+
+# Command rate of cmd_vel/auto, Hz. Default 30.0, range [20, 200].
+rate: 30.0
+
+# /team/progress older than this (s, by receive time) is stale: the robot is held at zero.
+# Between messages t_ref is extrapolated by rate * elapsed. Default 0.3, range (0, 2].
+progress_timeout: 0.3
+
+# odometry/filtered older than this (s, by receive time) is stale: zero command.
+# Default 0.3, range (0, 2].
+pose_timeout: 0.3
+
+# The tracking law: u = u_ff + K_p e + k_i I + k_d (u_ff - v_measured), in the robot's body
+# frame, then scaled into the limits keeping its direction (see cqtd/tracking/controller.py).
+gains:
+  kp_x: 1.0               # 1/s, forward position error -> v_x; default 1.0, range [0, 20]
+  kp_y: 1.0               # 1/s, lateral position error -> v_y; default 1.0, range [0, 20]
+  kp_yaw: 1.0             # 1/s, heading error -> omega; default 1.0, range [0, 20]
+  ki: 0.1                 # 1/s^2, integral gain, all three axes; default 0.1, range [0, 10]
+  kd: 0.0                 # dimensionless, gain on the velocity error (reference velocity minus
+                          # the differenced pose; derivative on measurement); default 0.0, range [0, 5]
+  integral_limit: 0.2     # m s (rad s for yaw), clamp on |integral of error| per axis;
+                          # default 0.2, range (0, 10]
+  feed_forward: true      # add the plan's segment velocity (scaled by the progress rate);
+                          # default true
+  goal_tolerance_xy: 0.03 # m, zero command when this close to a reference that holds still;
+                          # default 0.03, range [0, 0.5]
+  goal_tolerance_yaw: 0.03 # rad, the same for the heading; default 0.03, range [0, 0.5]
+  max_dt: 0.2             # s, a longer gap between control steps restarts the I and D terms;
+                          # default 0.2, range (0, 2]
