@@ -1,0 +1,321 @@
+"""The planar pose EKF (cqtd.estimation): gating, replay of late measurements, covariance
+behaviour, bad input, yaw wrap-around, configuration."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+import yaml
+from pydantic import ValidationError
+
+from cqtd.estimation import EkfConfig, Outcome, PoseEkfNodeConfig, PoseFilter, Sensor, State
+from cqtd.angles import wrap_angle
+from cqtd.estimation import planar
+
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "catkin_ws", "src", "cqtd_ros1", "config",
+                      "ekf.yaml")
+POSE_COV = np.diag([1e-3, 1e-3, 1e-3])
+ZERO3 = np.zeros((3, 3))
+
+
+def started(x=0.0, y=0.0, yaw=0.0, t=0.0, cfg=None):
+    f = PoseFilter(cfg or EkfConfig())
+    assert f.update_pose(t, x, y, yaw, POSE_COV) is Outcome.ACCEPTED
+    return f
+
+
+def truth(t, v=(0.3, 0.05, 0.2), start=(1.0, -2.0, 0.5)):
+    """Exact pose at t of a robot with constant body twist v from ``start`` at t = 0."""
+    vx, vy, w = v
+    x0, y0, th0 = start
+    th = th0 + w * t
+    # Integral of R(th) (vx, vy) over [0, t] for constant w.
+    sx = (math.sin(th) - math.sin(th0)) / w
+    cx = (math.cos(th0) - math.cos(th)) / w
+    return (x0 + vx * sx - vy * cx, y0 + vx * cx + vy * sx, float(wrap_angle(th)))
+
+
+def stream(duration, seed=0, v=(0.3, 0.05, 0.2), start=(1.0, -2.0, 0.5)):
+    """Time-ordered (stamp, sensor, args) of odometry at 50 Hz, IMU at 100 Hz, poses at 10 Hz,
+    with seeded noise."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(1, int(duration * 100) + 1):
+        t = k / 100.0
+        out.append((t, Sensor.IMU, (v[2] + rng.normal(0, 0.01), 1e-4)))
+        if k % 2 == 0:
+            out.append((t, Sensor.ODOM, (tuple(np.add(v, rng.normal(0, 0.03, 3))), ZERO3)))
+        if k % 10 == 0:
+            x, y, yaw = truth(t, v, start)
+            out.append((t, Sensor.POSE, (x + rng.normal(0, 0.01), y + rng.normal(0, 0.01),
+                                         yaw + rng.normal(0, 0.01), POSE_COV)))
+    return out
+
+
+def feed(f, item):
+    t, sensor, args = item
+    if sensor is Sensor.IMU:
+        return f.update_imu(t, args[0], args[1])
+    if sensor is Sensor.ODOM:
+        return f.update_odom(t, args[0], args[1])
+    return f.update_pose(t, *args)
+
+
+def test_initialises_from_the_first_pose_and_not_before():
+    f = PoseFilter(EkfConfig())
+    assert f.update_odom(0.0, (0.1, 0.0, 0.0), ZERO3) is Outcome.UNINITIALISED
+    assert f.update_imu(0.0, 0.1, 1e-4) is Outcome.UNINITIALISED
+    assert not f.initialised
+    with pytest.raises(RuntimeError):
+        f.estimate(0.0)
+    assert f.update_pose(1.0, 2.0, 3.0, 0.5, POSE_COV) is Outcome.ACCEPTED
+    x, p = f.estimate(1.0)
+    assert x[[State.X, State.Y, State.YAW]] == pytest.approx([2.0, 3.0, 0.5])
+    assert x[State.VX] == 0.0 and p[State.VX, State.VX] == pytest.approx(0.25)
+    assert f.stats[Sensor.ODOM].uninitialised == 1 and f.stats[Sensor.IMU].uninitialised == 1
+
+
+def test_tracks_a_noisy_turning_robot():
+    f = PoseFilter(EkfConfig())
+    start = (1.0, -2.0, 0.5)
+    f.update_pose(0.0, *start, POSE_COV)
+    outcomes, twists = [], []
+    for item in stream(5.0, start=start):
+        outcomes.append(feed(f, item))
+        if item[0] >= 2.0:
+            twists.append(f.estimate(item[0])[0][[State.VX, State.VY, State.WZ]])
+    assert outcomes.count(Outcome.ACCEPTED) >= 0.99 * len(outcomes)
+    x, p = f.estimate(5.0)
+    tx, ty, tyaw = truth(5.0, start=start)
+    assert math.hypot(x[State.X] - tx, x[State.Y] - ty) < 0.03
+    assert abs(wrap_angle(x[State.YAW] - tyaw)) < 0.02
+    # The twist estimate is unbiased (its spread is about 0.025 m/s with these noises).
+    assert np.mean(twists, axis=0) == pytest.approx([0.3, 0.05, 0.2], abs=0.015)
+    assert np.all(np.linalg.eigvalsh(p) > 0)
+
+
+def test_position_variance_grows_on_odometry_alone_and_shrinks_with_a_pose():
+    f = started()
+    var = [f.estimate(0.0)[1][State.X, State.X]]
+    for k in range(1, 51):
+        f.update_odom(k * 0.02, (0.3, 0.0, 0.0), ZERO3)
+        if k % 10 == 0:
+            var.append(f.estimate(k * 0.02)[1][State.X, State.X])
+    assert all(b > a for a, b in zip(var, var[1:])), var
+    # Predicting further without any measurement grows it too.
+    assert f.estimate(3.0)[1][State.X, State.X] > var[-1]
+    before = f.estimate(1.0)[1]
+    f.update_pose(1.0, 0.3, 0.0, 0.0, POSE_COV)
+    after = f.estimate(1.0)[1]
+    assert after[State.X, State.X] < 0.5 * before[State.X, State.X]
+    assert after[State.YAW, State.YAW] < before[State.YAW, State.YAW]
+
+
+def test_an_outlier_pose_is_gated_and_leaves_the_estimate_unchanged():
+    f = started(1.0, 1.0, 0.0)
+    for k in range(1, 26):
+        f.update_odom(k * 0.02, (0.2, 0.0, 0.0), ZERO3)
+    x0, p0 = f.estimate(0.5)
+    assert f.update_pose(0.5, 6.1, 1.0, 0.0, POSE_COV) is Outcome.GATED
+    x1, p1 = f.estimate(0.5)
+    np.testing.assert_array_equal(x1, x0)
+    np.testing.assert_array_equal(p1, p0)
+    assert f.stats[Sensor.POSE].gated == 1
+    # A consistent pose (2 cm off) passes the same gate and moves the estimate.
+    assert f.update_pose(0.5, 1.12, 1.0, 0.0, POSE_COV) is Outcome.ACCEPTED
+    assert f.estimate(0.5)[0][State.X] != x0[State.X]
+
+
+def test_an_outlier_twist_is_gated():
+    f = started()
+    for k in range(1, 11):
+        assert f.update_odom(k * 0.02, (0.2, 0.0, 0.0), ZERO3) is Outcome.ACCEPTED
+    assert f.update_odom(0.22, (8.0, 0.0, 0.0), ZERO3) is Outcome.GATED
+    assert f.update_imu(0.22, 9.0, 1e-4) is Outcome.GATED
+
+
+def test_gate_probability_one_disables_gating():
+    cfg = EkfConfig.model_validate({"pose": {"gate_probability": 1.0}})
+    f = started(cfg=cfg)
+    assert f.update_pose(0.1, 50.0, 0.0, 0.0, POSE_COV) is Outcome.ACCEPTED
+
+
+def test_a_late_measurement_is_replayed_to_the_in_order_result():
+    items = stream(1.5, seed=3)
+    in_order = started(1.0, -2.0, 0.5)
+    for item in items:
+        feed(in_order, item)
+    # The same measurements with one pose (t = 1.2) and one odometry (t = 1.0) arriving late.
+    late_pose = next(i for i in items if i[1] is Sensor.POSE and abs(i[0] - 1.2) < 1e-9)
+    late_odom = next(i for i in items if i[1] is Sensor.ODOM and abs(i[0] - 1.0) < 1e-9)
+    shuffled = [i for i in items if i is not late_pose and i is not late_odom]
+    shuffled.append(late_pose)
+    shuffled.insert(shuffled.index(next(i for i in shuffled if i[0] > 1.15)), late_odom)
+    replayed = started(1.0, -2.0, 0.5)
+    for item in shuffled:
+        feed(replayed, item)
+    assert replayed.stats[Sensor.POSE].replayed == 1
+    assert replayed.stats[Sensor.ODOM].replayed == 1
+    xa, pa = in_order.estimate(1.5)
+    xb, pb = replayed.estimate(1.5)
+    np.testing.assert_allclose(xb, xa, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pb, pa, rtol=0, atol=1e-12)
+    # Without the late pose the result differs: the replay did apply it.
+    skipped = started(1.0, -2.0, 0.5)
+    for item in items:
+        if item is not late_pose:
+            feed(skipped, item)
+    assert not np.allclose(skipped.estimate(1.5)[1], pa, rtol=0, atol=1e-9)
+
+
+def test_a_measurement_older_than_the_history_is_dropped_not_applied():
+    f = started()
+    for k in range(1, 101):
+        f.update_odom(k * 0.02, (0.2, 0.0, 0.0), ZERO3)   # up to t = 2.0; history 1 s
+    x0, p0 = f.estimate(2.0)
+    assert f.update_pose(0.8, 0.15, 0.0, 0.0, POSE_COV) is Outcome.LATE
+    assert f.update_odom(0.5, (0.0, 0.0, 0.0), ZERO3) is Outcome.LATE
+    x1, p1 = f.estimate(2.0)
+    np.testing.assert_array_equal(x1, x0)
+    np.testing.assert_array_equal(p1, p0)
+    assert f.stats[Sensor.POSE].late == 1 and f.stats[Sensor.ODOM].late == 1
+    # Inside the window it is accepted (and replayed).
+    assert f.update_pose(1.5, 0.3, 0.0, 0.0, POSE_COV) is Outcome.ACCEPTED
+    assert f.stats[Sensor.POSE].replayed == 1
+
+
+def test_measurements_before_the_initialisation_are_late():
+    f = started(t=5.0)
+    assert f.update_odom(4.9, (0.0, 0.0, 0.0), ZERO3) is Outcome.LATE
+
+
+def test_future_stamps_are_dropped():
+    f = started()
+    assert f.update_odom(2.0, (0.0, 0.0, 0.0), ZERO3, now=1.0) is Outcome.FUTURE
+    assert f.update_odom(1.2, (0.0, 0.0, 0.0), ZERO3, now=1.0) is Outcome.ACCEPTED
+    assert f.time == pytest.approx(1.2)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_input_is_rejected(bad):
+    f = started()
+    f.update_odom(0.1, (0.2, 0.0, 0.0), ZERO3)
+    x0, p0 = f.estimate(0.2)
+    assert f.update_odom(0.2, (bad, 0.0, 0.0), ZERO3) is Outcome.INVALID
+    assert f.update_odom(0.2, (0.2, 0.0, 0.0), np.full((3, 3), bad)) is Outcome.INVALID
+    assert f.update_odom(bad, (0.2, 0.0, 0.0), ZERO3) is Outcome.INVALID
+    assert f.update_imu(0.2, bad, 1e-4) is Outcome.INVALID
+    assert f.update_pose(0.2, 0.0, bad, 0.0, POSE_COV) is Outcome.INVALID
+    x1, p1 = f.estimate(0.2)
+    np.testing.assert_array_equal(x1, x0)
+    np.testing.assert_array_equal(p1, p0)
+    assert f.stats[Sensor.ODOM].invalid == 3
+    assert f.stats[Sensor.IMU].invalid == 1 and f.stats[Sensor.POSE].invalid == 1
+    # A NaN first pose does not initialise.
+    g = PoseFilter(EkfConfig())
+    assert g.update_pose(0.0, bad, 0.0, 0.0, POSE_COV) is Outcome.INVALID
+    assert not g.initialised
+
+
+def test_an_indefinite_covariance_is_rejected():
+    f = started()
+    cov = np.array([[1e-2, 1.0, 0.0], [1.0, 1e-2, 0.0], [0.0, 0.0, 1e-2]])
+    assert f.update_pose(0.1, 0.0, 0.0, 0.0, cov) is Outcome.INVALID
+
+
+def test_zero_covariance_uses_the_floor():
+    f = started()
+    f.update_pose(0.0, 0.0, 0.0, 0.0, ZERO3)
+    p = f.estimate(0.0)[1]
+    assert p[State.X, State.X] > 0.0 and np.all(np.linalg.eigvalsh(p[:3, :3]) > 0)
+
+
+def test_yaw_wraps_across_pi():
+    # Start just below +pi, turn counter-clockwise through +pi; poses report wrapped yaw.
+    f = started(0.0, 0.0, math.pi - 0.05)
+    for k in range(1, 101):
+        t = k * 0.02
+        f.update_odom(t, (0.0, 0.0, 0.1), ZERO3)
+        if k % 5 == 0:
+            yaw = float(wrap_angle(math.pi - 0.05 + 0.1 * t))
+            assert f.update_pose(t, 0.0, 0.0, yaw, POSE_COV) is Outcome.ACCEPTED
+    x, _ = f.estimate(2.0)
+    expected = wrap_angle(math.pi - 0.05 + 0.2)       # = -pi + 0.15
+    assert -math.pi <= x[State.YAW] < math.pi
+    assert abs(wrap_angle(x[State.YAW] - expected)) < 0.01
+    assert x[State.YAW] < 0.0                                  # wrapped, not ~pi + 0.15
+    assert x[State.WZ] == pytest.approx(0.1, abs=0.02)
+
+
+def test_a_pose_across_the_wrap_is_a_small_residual():
+    f = started(0.0, 0.0, math.pi - 0.01)
+    # -pi + 0.01 is 0.02 rad away, not 2 pi - 0.02: accepted and barely moves the estimate.
+    assert f.update_pose(0.01, 0.0, 0.0, -math.pi + 0.01, POSE_COV) is Outcome.ACCEPTED
+    yaw = f.estimate(0.01)[0][State.YAW]
+    assert abs(wrap_angle(yaw - math.pi)) < 0.02
+
+
+def test_imu_orientation_is_used_only_when_configured():
+    ignore = started()
+    use = started(cfg=EkfConfig.model_validate({"imu": {"use_orientation": True}}))
+    for f in (ignore, use):
+        assert f.update_imu(0.1, 0.0, 1e-4, yaw=0.05, yaw_var=1e-4) is Outcome.ACCEPTED
+    assert ignore.estimate(0.1)[0][State.YAW] == pytest.approx(0.0, abs=1e-9)
+    assert use.estimate(0.1)[0][State.YAW] > 0.02
+
+
+def test_staleness_is_the_age_of_the_last_accepted_measurement():
+    f = started(t=1.0)
+    f.update_odom(1.5, (0.0, 0.0, 0.0), ZERO3)
+    f.update_pose(1.6, 99.0, 0.0, 0.0, POSE_COV)               # gated: not "accepted"
+    age = f.staleness(2.0)
+    assert age[Sensor.ODOM] == pytest.approx(0.5)
+    assert age[Sensor.POSE] == pytest.approx(1.0)
+    assert age[Sensor.IMU] is None
+
+
+def test_estimate_does_not_change_the_filter():
+    f = started()
+    f.update_odom(0.1, (0.5, 0.0, 0.0), ZERO3)
+    a = f.estimate(0.6)
+    f.estimate(5.0)
+    b = f.estimate(0.6)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[0][State.X] > 0.2                                 # predicted forward at 0.5 m/s
+
+
+def test_map_to_odom_closes_the_tf_chain():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        map_base = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-math.pi, math.pi))
+        odom_base = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-math.pi, math.pi))
+        got = planar.compose(planar.map_to_odom(map_base, odom_base), odom_base)
+        assert got[:2] == pytest.approx(map_base[:2], abs=1e-9)
+        assert abs(wrap_angle(got[2] - map_base[2])) < 1e-9
+
+
+def test_covariance_layout_round_trip():
+    cov3 = np.array([[1.0, 0.1, 0.2], [0.1, 2.0, 0.3], [0.2, 0.3, 3.0]])
+    flat = planar.embed_planar(cov3, 1e6)
+    assert flat.shape == (36,) and flat[0] == 1.0 and flat[35] == 3.0 and flat[5] == 0.2
+    assert flat[14] == 1e6                                     # z variance
+    np.testing.assert_array_equal(planar.planar_block(flat), cov3)
+
+
+def test_shipped_config_parses_and_names_every_key():
+    with open(CONFIG) as fh:
+        data = yaml.safe_load(fh)
+    cfg = PoseEkfNodeConfig.model_validate(data)
+    assert cfg == PoseEkfNodeConfig()                          # the YAML ships the defaults
+    assert set(data) == set(PoseEkfNodeConfig.model_fields)
+    assert set(data["filter"]) == set(EkfConfig.model_fields)
+
+
+def test_config_rejects_unknown_keys_and_bad_values():
+    with pytest.raises(ValidationError):
+        EkfConfig.model_validate({"history_lenght": 1.0})
+    with pytest.raises(ValidationError):
+        EkfConfig.model_validate({"pose": {"gate_probability": 0.0}})
+    with pytest.raises(ValidationError):
+        PoseEkfNodeConfig.model_validate({"publish_rate": -1.0})
