@@ -1,0 +1,158 @@
+"""The command path's last stage before CHAMP: ramp, clamp, watchdog; and CHAMP's health.
+
+CHAMP never stops on silence (SPEC 7), so everything that keeps a Go1 from walking away on a stale
+command lives here. ``CommandBridge.update`` runs at the bridge's rate (50 Hz by default):
+
+* the latest command (body frame v_x m/s, v_y m/s, omega rad/s) is scaled into the velocity
+  limits as one vector (``cqtd.team.timing.scale_into_limits``: an over-fast command slows
+  down, it does not turn);
+* the output ramps toward it per axis by at most a_max * dt (the robot calibration's
+  acceleration limits), so steps in the command never jolt the payload;
+* watchdog: a command older than ``command_timeout`` is replaced by zero (ramped down), and once
+  it is older than ``2 * command_timeout`` (or none ever arrived) the output is exactly zero.
+
+``ChampHealth`` keeps the receive times of CHAMP's ``odom/raw`` and ``imu/data``: CHAMP is ok while
+both arrived within ``champ_timeout``. ``StampOrder`` drops out-of-order (or repeated) stamps.
+"""
+
+import enum
+from typing import Optional, Sequence
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from cqtd.calibration import AccelerationLimits, VelocityLimits
+from cqtd.team.timing import scale_into_limits
+
+
+class BridgeConfig(BaseModel):
+    """champ_bridge_node settings (go1_champ_bridge/config/bridge.yaml)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    rate: float = Field(50.0, ge=5.0, le=500.0, description="Hz, cmd_vel publish rate to CHAMP")
+    champ_ok_rate: float = Field(20.0, ge=1.0, le=200.0, description="Hz, champ_ok publish rate")
+    command_timeout: float = Field(0.25, gt=0.0, le=5.0,
+                                   description="s, commands older than this ramp to zero; "
+                                               "older than twice this: hard zero")
+    champ_timeout: float = Field(0.5, gt=0.0, le=10.0,
+                                 description="s, odom/raw (and imu/data) silent longer: not ok")
+    require_imu: bool = Field(True, description="champ_ok also needs imu/data within champ_timeout")
+    calibration_dir: str = Field("", description="calibration folder (velocity and acceleration "
+                                                 "limits); '' = the shipped one")
+    robot: str = Field("", description="calibration file name (<robot>.yaml); '' = the last "
+                                       "component of the node's namespace")
+
+
+class CommandMode(enum.Enum):
+    """What the bridge's output follows."""
+
+    ACTIVE = "active"        # a fresh command: ramping toward it
+    RAMP_DOWN = "ramp_down"  # stale (> command_timeout): ramping toward zero
+    ZERO = "zero"            # none, or older than 2 * command_timeout: exactly zero
+
+
+def limits_array(velocity: VelocityLimits) -> np.ndarray:
+    """(v_x_max m/s, v_y_max m/s, omega_max rad/s) [3]."""
+    return np.array([velocity.v_x_max, velocity.v_y_max, velocity.omega_max])
+
+
+def accel_array(accel: AccelerationLimits) -> np.ndarray:
+    """(a_x_max m/s^2, a_y_max m/s^2, alpha_max rad/s^2) [3]."""
+    return np.array([accel.a_x_max, accel.a_y_max, accel.alpha_max])
+
+
+class CommandBridge:
+    """Rate-limited, clamped, watchdog-guarded body twist for CHAMP.
+
+    Args:
+        config: timeouts.
+        velocity_limits: [3] (v_x_max m/s, v_y_max m/s, omega_max rad/s), > 0.
+        acceleration_limits: [3] (a_x m/s^2, a_y m/s^2, alpha rad/s^2), > 0.
+    """
+
+    def __init__(self, config: BridgeConfig, velocity_limits: Sequence[float],
+                 acceleration_limits: Sequence[float]):
+        self.cfg = config
+        self.vmax = np.asarray(velocity_limits, dtype=np.float64).reshape(3)
+        self.amax = np.asarray(acceleration_limits, dtype=np.float64).reshape(3)
+        if not ((self.vmax > 0).all() and (self.amax > 0).all()):
+            raise ValueError("velocity and acceleration limits must be positive, got %s and %s"
+                             % (self.vmax, self.amax))
+        self.output = np.zeros(3)
+        self.mode = CommandMode.ZERO
+        self._last_now: Optional[float] = None
+
+    def update(self, now: float, command: Optional[Sequence[float]],
+               stamp: Optional[float]) -> np.ndarray:
+        """The twist [3] (v_x, v_y, omega) to send at ``now`` (s).
+
+        Args:
+            command: the latest command (v_x, v_y, omega), or None if none arrived yet. Must be
+                finite (the node rejects NaN/inf before it gets here).
+            stamp: when ``command`` arrived (s, same clock as ``now``).
+        """
+        dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
+        self._last_now = now
+        age = None if (command is None or stamp is None) else now - stamp
+        if age is None or age > 2.0 * self.cfg.command_timeout:
+            self.mode = CommandMode.ZERO
+            self.output = np.zeros(3)
+            return self.output.copy()
+        if age > self.cfg.command_timeout:
+            self.mode = CommandMode.RAMP_DOWN
+            target = np.zeros(3)
+        else:
+            self.mode = CommandMode.ACTIVE
+            target = scale_into_limits(np.asarray(command, dtype=np.float64).reshape(3),
+                                       self.vmax)
+        step = np.clip(target - self.output, -self.amax * dt, self.amax * dt)
+        self.output = np.clip(self.output + step, -self.vmax, self.vmax)
+        return self.output.copy()
+
+    def reset(self) -> None:
+        """Forget the ramp state (output zero)."""
+        self.output = np.zeros(3)
+        self.mode = CommandMode.ZERO
+        self._last_now = None
+
+
+class ChampHealth:
+    """Whether CHAMP is alive: its odometry (and IMU) arrived within ``timeout`` s."""
+
+    def __init__(self, timeout: float, require_imu: bool = True):
+        self.timeout = float(timeout)
+        self.require_imu = bool(require_imu)
+        self.last_odom: Optional[float] = None
+        self.last_imu: Optional[float] = None
+
+    def odom_received(self, now: float) -> None:
+        self.last_odom = float(now)
+
+    def imu_received(self, now: float) -> None:
+        self.last_imu = float(now)
+
+    def _fresh(self, last: Optional[float], now: float) -> bool:
+        return last is not None and now - last <= self.timeout
+
+    def ok(self, now: float) -> bool:
+        """True while odom/raw (and imu/data if required) are no older than the timeout."""
+        return self._fresh(self.last_odom, now) and (not self.require_imu
+                                                     or self._fresh(self.last_imu, now))
+
+    def age(self, last: Optional[float], now: float) -> float:
+        """Seconds since ``last`` (inf if never)."""
+        return float("inf") if last is None else now - last
+
+
+class StampOrder:
+    """Accepts strictly increasing stamps only (older or repeated ones are dropped)."""
+
+    def __init__(self) -> None:
+        self.last: Optional[float] = None
+
+    def accept(self, stamp: float) -> bool:
+        if self.last is not None and stamp <= self.last:
+            return False
+        self.last = float(stamp)
+        return True
