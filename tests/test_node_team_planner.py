@@ -14,7 +14,7 @@ from nav_msgs.msg import Odometry
 
 from cqtd.checking.checker import check_plan
 from cqtd.io.task_file import Task, save_tasks
-from cqtd.planning.executive import reference_at
+from cqtd.tracking.reference import sample_plan
 from cqtd.team.kinematics import mounts_from_payload
 from cqtd.terrain.elevation_map import ElevationMap
 from cqtd_ros1.conversions import msg_to_plan, quaternion_from_yaw
@@ -101,7 +101,8 @@ def test_plans_follows_the_clock_and_succeeds(ros_master, geom, map_file):
                  and progress.last.plan_id == plans.last.plan_id, 10.0, "active progress")
         deadline = rospy.get_time() + 40.0
         while client.get_state() in (0, 1) and rospy.get_time() < deadline:  # PENDING, ACTIVE
-            team.xy, team.yaw = reference_at(plan, progress.last.t_ref + 0.05)
+            ref = sample_plan(plan, progress.last.t_ref + 0.05)
+            team.xy, team.yaw = ref.xy.copy(), ref.yaw.copy()
             rospy.sleep(0.05)
         assert progress.last.t_ref > 0.5
         assert len(plans.msgs) == 1, "following the reference needs no replan"

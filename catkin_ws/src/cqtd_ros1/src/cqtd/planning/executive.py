@@ -21,6 +21,7 @@ from cqtd.planning.base import Plan, Planner, PlanResult
 from cqtd.team.constraints import check_segments
 from cqtd.terrain.elevation_map import ElevationMap
 from cqtd.tracking.progress import ProgressClock, ProgressConfig
+from cqtd.tracking.reference import sample_plan
 
 
 class ExecutiveConfig(BaseModel):
@@ -63,21 +64,6 @@ def payload_pose(robots_xy: np.ndarray) -> Tuple[float, float, float]:
     d = robots_xy[1] - robots_xy[0]
     c = robots_xy.mean(axis=0)
     return float(c[0]), float(c[1]), math.atan2(float(d[1]), float(d[0]))
-
-
-def reference_at(plan: Plan, t: float) -> Tuple[np.ndarray, np.ndarray]:
-    """Robots' reference xy [2, 2] (m) and headings [2] (rad) at ``t`` (s), linear between
-    states, headings along the shorter arc (SPEC 5.1)."""
-    times = plan.times
-    t = min(max(float(t), 0.0), float(times[-1]))
-    k = int(np.searchsorted(times, t, side="right")) - 1
-    k = min(max(k, 0), len(times) - 1)
-    if k >= len(times) - 1:
-        return plan.robots_xy[-1], plan.robot_yaw[-1]
-    s = (t - times[k]) / (times[k + 1] - times[k])
-    xy = plan.robots_xy[k] + s * (plan.robots_xy[k + 1] - plan.robots_xy[k])
-    yaw = plan.robot_yaw[k] + s * angle_diff(plan.robot_yaw[k + 1], plan.robot_yaw[k])
-    return xy, yaw
 
 
 class TransportExecutive:
@@ -149,7 +135,7 @@ class TransportExecutive:
         if robots_xy is None or hold:
             self.clock.hold(now)
             return StepResult(self.clock.t_ref, 0.0, float("nan"), self.clock.done, "")
-        ref_xy, _ = reference_at(self.plan, self.clock.t_ref)
+        ref_xy = sample_plan(self.plan, self.clock.t_ref).xy
         lag = float(np.linalg.norm(np.asarray(robots_xy) - ref_xy, axis=1).max())
         end_xy = self.plan.robots_xy[-1]
         final_ok = float(np.linalg.norm(np.asarray(robots_xy) - end_xy, axis=1).max()) \
