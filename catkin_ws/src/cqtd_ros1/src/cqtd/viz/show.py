@@ -21,8 +21,10 @@ def _box(ax, x, y, yaw, lo, hi, half_w, **style):
 
 
 def draw_plan(path: str, emap: ElevationMap, geom: TeamGeometry, task: Task,
-              plan: Optional[Plan], title: str = "", boxes: int = 24) -> None:
-    """Write a PNG: top, the map with ~``boxes`` team snapshots along the plan; bottom, the
+              plan: Optional[Plan], title: str = "", boxes: int = 24,
+              driven: Optional[np.ndarray] = None) -> None:
+    """Write a PNG: top, the map with ~``boxes`` team snapshots along the plan (and, if given,
+    the robots' ``driven`` paths [N, 2, 2], m); bottom, the
     terrain under the payload centre, the payload's bottom and the robots' heights versus the
     payload's path distance (m)."""
     import matplotlib
@@ -70,6 +72,11 @@ def draw_plan(path: str, emap: ElevationMap, geom: TeamGeometry, task: Task,
         ax2.plot(dist, sp.payload[:, 2], color="k", label="payload bottom (centre)")
         ax2.plot(dist, sp.robot_z[:, 0], "--", color="tab:blue", label="robot 1 (terrain)")
         ax2.plot(dist, sp.robot_z[:, 1], "--", color="tab:orange", label="robot 2 (terrain)")
+    if driven is not None and len(driven):
+        # The robots' true positions [N, 2, 2] over an executed run (sim ground truth).
+        for i, color in ((0, "tab:blue"), (1, "tab:orange")):
+            ax.plot(driven[:, i, 0], driven[:, i, 1], ":", color=color, lw=1.5,
+                    label="robot %d driven" % (i + 1))
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")

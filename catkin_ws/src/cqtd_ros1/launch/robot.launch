@@ -1,0 +1,43 @@
+<launch>
+  <!-- One robot laptop: CHAMP bridge, pose EKF, tracker and command mux for one Go1, in its
+       namespace. CHAMP itself (or, with mock:=true, the simulated Go1) provides the robot side
+       of SPEC 7. Multi-machine use: see the README ("Running on the robots"). -->
+  <arg name="robot" default="go1_a"/>             <!-- namespace; calibration/<robot>.yaml -->
+  <arg name="robot_index" default="0"/>           <!-- 0 = robot 1, 1 = robot 2 of the team -->
+  <arg name="calibration_dir" default="$(find cqtd_ros1)/../../../calibration"/>
+  <arg name="mock" default="false"/>              <!-- true: run mock_champ_node as the robot -->
+  <arg name="task_file" default=""/>              <!-- mock: SPEC 3 file (start pose and terrain) -->
+  <arg name="task_index" default="0"/>
+  <arg name="seed" default="0"/>                  <!-- mock: noise seed -->
+  <arg name="mock_extra" default=""/>             <!-- mock: extra args, e.g. "_silent_after:=5" -->
+
+  <group ns="$(arg robot)">
+    <node pkg="go1_champ_bridge" type="champ_bridge_node" name="champ_bridge" output="log">
+      <rosparam file="$(find go1_champ_bridge)/config/bridge.yaml" command="load"/>
+      <param name="robot" value="$(arg robot)"/>
+      <param name="calibration_dir" value="$(arg calibration_dir)"/>
+    </node>
+    <node pkg="cqtd_ros1" type="pose_ekf_node" name="pose_ekf" output="log">
+      <rosparam file="$(find cqtd_ros1)/config/ekf.yaml" command="load"/>
+    </node>
+    <node pkg="cqtd_ros1" type="tracker_node" name="tracker" output="log">
+      <rosparam file="$(find cqtd_ros1)/config/tracker.yaml" command="load"/>
+      <param name="robot_index" value="$(arg robot_index)"/>
+      <param name="calibration_file" value="$(arg calibration_dir)/$(arg robot).yaml"/>
+    </node>
+    <node pkg="cqtd_ros1" type="cmd_mux_node" name="cmd_mux" output="log">
+      <rosparam file="$(find cqtd_ros1)/config/mux.yaml" command="load"/>
+    </node>
+    <node if="$(arg mock)" pkg="go1_champ_bridge" type="mock_champ_node" name="mock_champ"
+          output="log" args="$(arg mock_extra)">
+      <rosparam file="$(find go1_champ_bridge)/config/mock.yaml" command="load"/>
+      <param name="robot" value="$(arg robot)"/>
+      <param name="robot_index" value="$(arg robot_index)"/>
+      <param name="calibration_dir" value="$(arg calibration_dir)"/>
+      <param name="start_from_task" value="$(arg task_file)"/>
+      <param name="map_file" value="$(arg task_file)"/>
+      <param name="task_index" value="$(arg task_index)"/>
+      <param name="sim/seed" value="$(arg seed)"/>
+    </node>
+  </group>
+</launch>

@@ -1,0 +1,47 @@
+<launch>
+  <!-- Everything on one machine: the team graph plus two robots on mock CHAMP, started on a
+       SPEC 3 task file (its terrain and start pose), and the simulated payload coupling. -->
+  <arg name="task_file"/>                          <!-- required -->
+  <arg name="task_index" default="0"/>
+  <arg name="calibration_dir" default="$(find cqtd_ros1)/../../../calibration"/>
+  <arg name="planner" default="astar"/>
+  <arg name="record" default="true"/>
+  <arg name="log_dir" default="$(env HOME)/cqtd_trials"/>
+  <arg name="trial_id" default=""/>
+  <arg name="mock_extra_a" default=""/>            <!-- fault injection, e.g. "_silent_after:=5" -->
+  <arg name="mock_extra_b" default=""/>
+
+  <include file="$(find cqtd_ros1)/launch/team.launch">
+    <arg name="calibration_dir" value="$(arg calibration_dir)"/>
+    <arg name="map_file" value="$(arg task_file)"/>
+    <arg name="planner" value="$(arg planner)"/>
+    <arg name="record" value="$(arg record)"/>
+    <arg name="log_dir" value="$(arg log_dir)"/>
+    <arg name="trial_id" value="$(arg trial_id)"/>
+  </include>
+  <include file="$(find cqtd_ros1)/launch/robot.launch">
+    <arg name="robot" value="go1_a"/>
+    <arg name="robot_index" value="0"/>
+    <arg name="calibration_dir" value="$(arg calibration_dir)"/>
+    <arg name="mock" value="true"/>
+    <arg name="task_file" value="$(arg task_file)"/>
+    <arg name="task_index" value="$(arg task_index)"/>
+    <arg name="seed" value="1"/>
+    <arg name="mock_extra" value="$(arg mock_extra_a)"/>
+  </include>
+  <include file="$(find cqtd_ros1)/launch/robot.launch">
+    <arg name="robot" value="go1_b"/>
+    <arg name="robot_index" value="1"/>
+    <arg name="calibration_dir" value="$(arg calibration_dir)"/>
+    <arg name="mock" value="true"/>
+    <arg name="task_file" value="$(arg task_file)"/>
+    <arg name="task_index" value="$(arg task_index)"/>
+    <arg name="seed" value="2"/>
+    <arg name="mock_extra" value="$(arg mock_extra_b)"/>
+  </include>
+  <node pkg="go1_champ_bridge" type="sim_payload_node" name="sim_payload" ns="team" output="log">
+    <rosparam file="$(find go1_champ_bridge)/config/sim_payload.yaml" command="load"/>
+    <param name="map_file" value="$(arg task_file)"/>
+    <param name="calibration_dir" value="$(arg calibration_dir)"/>
+  </node>
+</launch>

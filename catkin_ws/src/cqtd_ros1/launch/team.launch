@@ -1,0 +1,36 @@
+<launch>
+  <!-- Base station: team planner (transport action, shared progress clock), payload monitor,
+       team teleop, and the field-trial logger. -->
+  <arg name="calibration_dir" default="$(find cqtd_ros1)/../../../calibration"/>
+  <arg name="map_file" default=""/>               <!-- SPEC 3 file; "" = the GridMap topic -->
+  <arg name="map_topic" default="/elevation_map"/>
+  <arg name="planner" default="astar"/>
+  <arg name="record" default="true"/>             <!-- log the trial: bag + metadata -->
+  <arg name="log_dir" default="$(env HOME)/cqtd_trials"/>
+  <arg name="trial_id" default=""/>               <!-- "" = trial_<UTC time> -->
+
+  <group ns="team">
+    <node pkg="cqtd_ros1" type="team_planner_node" name="team_planner" output="log">
+      <rosparam file="$(find cqtd_ros1)/config/planner.yaml" command="load"/>
+      <param name="planner" value="$(arg planner)"/>
+      <param name="map_file" value="$(arg map_file)"/>
+      <param name="map_topic" value="$(arg map_topic)"/>
+      <param name="calibration_dir" value="$(arg calibration_dir)"/>
+    </node>
+    <node pkg="cqtd_ros1" type="payload_monitor_node" name="payload_monitor" output="log">
+      <rosparam file="$(find cqtd_ros1)/config/safety.yaml" command="load"/>
+      <param name="map_file" value="$(arg map_file)"/>
+      <param name="calibration_dir" value="$(arg calibration_dir)"/>
+    </node>
+    <!-- teleop.yaml holds sections named after the nodes (team_teleop, teleop_keyboard): loaded
+         here in /team they become those nodes' private params. -->
+    <rosparam file="$(find cqtd_ros1)/config/teleop.yaml" command="load"/>
+    <node pkg="cqtd_ros1" type="team_teleop_node" name="team_teleop" output="log"/>
+    <node if="$(arg record)" pkg="cqtd_ros1" type="trial_logger_node" name="trial_logger"
+          output="log">
+      <param name="log_dir" value="$(arg log_dir)"/>
+      <param name="trial_id" value="$(arg trial_id)"/>
+      <param name="calibration_dir" value="$(arg calibration_dir)"/>
+    </node>
+  </group>
+</launch>

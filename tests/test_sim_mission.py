@@ -1,0 +1,47 @@
+"""The whole graph in simulation (sim.launch: two mock CHAMP Go1s, bridges, EKFs, trackers,
+muxes, planner, monitor, trial logger): a transport goal through the action reaches the goal
+with both robots, the true payload is never stretched, and the trial is logged."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from cqtd.io.task_file import Task, default_start_headings, save_tasks
+from cqtd.terrain.elevation_map import ElevationMap
+from ros_harness import REPO
+
+
+def _mission(tmp_path, task, *launch_args, timeout=120.0):
+    h = np.zeros((80, 100), np.float32)
+    task_file = str(tmp_path / "tasks.npz")
+    save_tasks(task_file, ElevationMap(h, 0.1, (0.05, 0.05)), [task])
+    out = str(tmp_path / "out")
+    report = str(tmp_path / "report.json")
+    env = dict(os.environ)
+    env.pop("ROS_MASTER_URI", None)
+    proc = subprocess.run([sys.executable, "-m", "cqtd_ros1.mission", task_file, "--out", out,
+                           "--timeout", str(timeout), "--json", report] + list(launch_args),
+                          env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          universal_newlines=True, timeout=timeout + 120)
+    assert os.path.isfile(report), proc.stdout[-3000:]
+    with open(report) as f:
+        return json.load(f), out
+
+
+def test_transport_reaches_the_goal_in_sim(tmp_path):
+    task = Task((2.0, 4.0, math.pi / 2), (6.0, 4.0, float("nan")),
+                default_start_headings(math.pi / 2))
+    rep, out = _mission(tmp_path, task)
+    assert rep["success"], rep["message"]
+    assert rep["path_length_m"] > 3.5
+    assert rep["max_mount_error_true_m"] <= 0.05      # SPEC 6 execution limit (ground truth)
+    assert rep["driven_points"] > 100
+    # The trial is logged: a closed bag and its metadata beside it.
+    assert os.path.getsize(os.path.join(out, "demo_trial.bag")) > 10000
+    with open(os.path.join(out, "demo_trial.json")) as f:
+        meta = json.load(f)
+    assert "go1_a.yaml" in meta["calibration"] and meta["revision"]
