@@ -45,3 +45,20 @@ def test_transport_reaches_the_goal_in_sim(tmp_path):
     with open(os.path.join(out, "demo_trial.json")) as f:
         meta = json.load(f)
     assert "go1_a.yaml" in meta["calibration"] and meta["revision"]
+
+
+def test_one_robot_silent_stops_both_within_0_3_s(tmp_path):
+    """CHAMP on robot 1 falls silent mid-transport: the monitor's STOP zeroes BOTH robots'
+    commands within 0.3 s (judged from the logged trial bag)."""
+    from cqtd_ros1.trial_analysis import stop_reactions
+
+    task = Task((2.0, 4.0, math.pi / 2), (8.0, 4.0, float("nan")),
+                default_start_headings(math.pi / 2))
+    rep, out = _mission(tmp_path, task, "mock_extra_a:=_silent_after:=8", timeout=25.0)
+    assert not rep["success"]
+    reactions = stop_reactions(os.path.join(out, "demo_trial.bag"))
+    assert reactions, "no STOP was logged"
+    first = reactions[0]
+    assert "go1_a" in first["reason"], first
+    assert first["both_zero_after_s"] <= 0.3, first
+    assert rep["max_mount_error_true_m"] <= 0.05

@@ -1,0 +1,126 @@
+"""Analyse a logged trial bag: control-loop timing and the team's reaction to STOPs.
+
+    python -m cqtd_ros1.trial_analysis TRIAL.bag [--out results/loop_timing.md]
+
+* Loop timing: for each command topic (``<ns>/cmd_vel/auto`` from the trackers, ``cmd_vel/mux``,
+  ``cmd_vel`` to CHAMP) the rate and the period's median, p99 and max, from the bag's receive
+  times (what the recorder saw, i.e. including transport).
+* Stop reaction: for each transition of ``/team/safety`` into STOP, how long until BOTH robots'
+  ``cmd_vel/mux`` were zero (the coupled stop of the rigid payload).
+"""
+
+import argparse
+import os
+import sys
+from dataclasses import dataclass
+from typing import Dict, List, Optional
+
+import numpy as np
+
+COMMAND_TOPICS = ("cmd_vel/auto", "cmd_vel/mux", "cmd_vel")
+
+
+@dataclass
+class TopicTiming:
+    topic: str
+    messages: int
+    rate_hz: float
+    period_median_ms: float
+    period_p99_ms: float
+    period_max_ms: float
+
+
+def _times(bag, topic: str, start: Optional[float] = None, end: Optional[float] = None):
+    return [t.to_sec() for _, _, t in bag.read_messages(topics=[topic])
+            if (start is None or t.to_sec() >= start) and (end is None or t.to_sec() <= end)]
+
+
+def loop_timing(bag_path: str, robots=("go1_a", "go1_b"),
+                active_only: bool = True) -> List[TopicTiming]:
+    """Timing of the command topics; ``active_only`` restricts to the span in which a plan was
+    being executed (``/team/progress`` active)."""
+    import rosbag
+
+    out = []
+    with rosbag.Bag(bag_path) as bag:
+        span = (None, None)
+        if active_only:
+            act = [t.to_sec() for _, m, t in bag.read_messages(topics=["/team/progress"])
+                   if m.active]
+            if act:
+                span = (act[0], act[-1])
+        for r in robots:
+            for name in COMMAND_TOPICS:
+                topic = "/%s/%s" % (r, name)
+                t = np.array(_times(bag, topic, *span))
+                if len(t) < 3:
+                    continue
+                dt = np.diff(t)
+                out.append(TopicTiming(topic, len(t), (len(t) - 1) / (t[-1] - t[0]),
+                                       1e3 * float(np.median(dt)),
+                                       1e3 * float(np.percentile(dt, 99)),
+                                       1e3 * float(dt.max())))
+    return out
+
+
+def stop_reactions(bag_path: str, robots=("go1_a", "go1_b"), eps: float = 1e-6
+                   ) -> List[Dict[str, float]]:
+    """For each OK/SLOW -> STOP transition: seconds until both robots' mux output was zero
+    (inf if it never was before the bag ended)."""
+    import rosbag
+
+    with rosbag.Bag(bag_path) as bag:
+        safety = [(t.to_sec(), m.level, list(m.reasons))
+                  for _, m, t in bag.read_messages(topics=["/team/safety"])]
+        cmds = {r: [(t.to_sec(), max(abs(m.linear.x), abs(m.linear.y), abs(m.angular.z)))
+                    for _, m, t in bag.read_messages(topics=["/%s/cmd_vel/mux" % r])]
+                for r in robots}
+    out = []
+    prev = None
+    for t, level, reasons in safety:
+        if level == 2 and prev is not None and prev != 2:
+            zero_at = []
+            for r in robots:
+                after = [tc for tc, mag in cmds[r] if tc >= t and mag <= eps]
+                zero_at.append(after[0] - t if after else float("inf"))
+            out.append({"t": t, "both_zero_after_s": max(zero_at),
+                        "reason": reasons[0] if reasons else ""})
+        prev = level
+    return out
+
+
+def write_markdown(path: str, bag_path: str, timings: List[TopicTiming]) -> None:
+    lines = ["# Control-loop timing (sim)", "",
+             "From `%s`, while a plan was executing; receive times in the trial bag." %
+             os.path.basename(bag_path), "",
+             "| topic | messages | rate (Hz) | period median (ms) | period p99 (ms) | period max (ms) |",
+             "|---|---|---|---|---|---|"]
+    for t in timings:
+        lines.append("| %s | %d | %.1f | %.1f | %.1f | %.1f |" % (
+            t.topic, t.messages, t.rate_hz, t.period_median_ms, t.period_p99_ms,
+            t.period_max_ms))
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("bag")
+    ap.add_argument("--out", default="", help="write the timing table here (Markdown)")
+    args = ap.parse_args(argv)
+    timings = loop_timing(args.bag)
+    for t in timings:
+        print("%-24s %5d msgs  %6.1f Hz  median %6.1f ms  p99 %6.1f ms  max %6.1f ms"
+              % (t.topic, t.messages, t.rate_hz, t.period_median_ms, t.period_p99_ms,
+                 t.period_max_ms))
+    for s in stop_reactions(args.bag):
+        print("STOP at %.2f (%s): both robots at zero after %.3f s"
+              % (s["t"], s["reason"], s["both_zero_after_s"]))
+    if args.out:
+        write_markdown(args.out, args.bag, timings)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
