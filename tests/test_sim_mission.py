@@ -24,7 +24,8 @@ def _mission(tmp_path, task, *launch_args, timeout=120.0):
     env = dict(os.environ)
     env.pop("ROS_MASTER_URI", None)
     proc = subprocess.run([sys.executable, "-m", "cqtd_ros1.mission", task_file, "--out", out,
-                           "--timeout", str(timeout), "--json", report] + list(launch_args),
+                           "--timeout", str(timeout), "--json", report]
+                          + ["--launch-arg=" + a for a in launch_args],
                           env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                           universal_newlines=True, timeout=timeout + 120)
     assert os.path.isfile(report), proc.stdout[-3000:]
@@ -54,7 +55,7 @@ def test_one_robot_silent_stops_both_within_0_3_s(tmp_path):
 
     task = Task((2.0, 4.0, math.pi / 2), (8.0, 4.0, float("nan")),
                 default_start_headings(math.pi / 2))
-    rep, out = _mission(tmp_path, task, "mock_extra_a:=_silent_after:=8", timeout=25.0)
+    rep, out = _mission(tmp_path, task, "silent_after_a:=8", timeout=25.0)
     assert not rep["success"]
     reactions = stop_reactions(os.path.join(out, "demo_trial.bag"))
     assert reactions, "no STOP was logged"

@@ -9,7 +9,8 @@
   <arg name="task_file" default=""/>              <!-- mock: SPEC 3 file (start pose and terrain) -->
   <arg name="task_index" default="0"/>
   <arg name="seed" default="0"/>                  <!-- mock: noise seed -->
-  <arg name="mock_extra" default=""/>             <!-- mock: extra args, e.g. "_silent_after:=5" -->
+  <arg name="silent_after" default="-1"/>         <!-- mock fault: CHAMP silent after s (-1 never) -->
+  <arg name="pose_dropout_after" default="-1"/>   <!-- mock fault: no absolute pose after s -->
 
   <group ns="$(arg robot)">
     <node pkg="go1_champ_bridge" type="champ_bridge_node" name="champ_bridge" output="log">
@@ -29,7 +30,7 @@
       <rosparam file="$(find cqtd_ros1)/config/mux.yaml" command="load"/>
     </node>
     <node if="$(arg mock)" pkg="go1_champ_bridge" type="mock_champ_node" name="mock_champ"
-          output="log" args="$(arg mock_extra)">
+          output="log">
       <rosparam file="$(find go1_champ_bridge)/config/mock.yaml" command="load"/>
       <param name="robot" value="$(arg robot)"/>
       <param name="robot_index" value="$(arg robot_index)"/>
@@ -38,6 +39,8 @@
       <param name="map_file" value="$(arg task_file)"/>
       <param name="task_index" value="$(arg task_index)"/>
       <param name="sim/seed" value="$(arg seed)"/>
+      <param name="silent_after" value="$(arg silent_after)"/>
+      <param name="pose_dropout_after" value="$(arg pose_dropout_after)"/>
     </node>
   </group>
 </launch>

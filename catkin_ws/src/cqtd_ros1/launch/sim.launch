@@ -8,8 +8,9 @@
   <arg name="record" default="true"/>
   <arg name="log_dir" default="$(env HOME)/cqtd_trials"/>
   <arg name="trial_id" default=""/>
-  <arg name="mock_extra_a" default=""/>            <!-- fault injection, e.g. "_silent_after:=5" -->
-  <arg name="mock_extra_b" default=""/>
+  <!-- Fault injection (s after start; -1 = never): a robot's CHAMP falls silent. -->
+  <arg name="silent_after_a" default="-1"/>
+  <arg name="silent_after_b" default="-1"/>
 
   <include file="$(find cqtd_ros1)/launch/team.launch">
     <arg name="calibration_dir" value="$(arg calibration_dir)"/>
@@ -27,7 +28,7 @@
     <arg name="task_file" value="$(arg task_file)"/>
     <arg name="task_index" value="$(arg task_index)"/>
     <arg name="seed" value="1"/>
-    <arg name="mock_extra" value="$(arg mock_extra_a)"/>
+    <arg name="silent_after" value="$(arg silent_after_a)"/>
   </include>
   <include file="$(find cqtd_ros1)/launch/robot.launch">
     <arg name="robot" value="go1_b"/>
@@ -37,7 +38,7 @@
     <arg name="task_file" value="$(arg task_file)"/>
     <arg name="task_index" value="$(arg task_index)"/>
     <arg name="seed" value="2"/>
-    <arg name="mock_extra" value="$(arg mock_extra_b)"/>
+    <arg name="silent_after" value="$(arg silent_after_b)"/>
   </include>
   <node pkg="go1_champ_bridge" type="sim_payload_node" name="sim_payload" ns="team" output="log">
     <rosparam file="$(find go1_champ_bridge)/config/sim_payload.yaml" command="load"/>

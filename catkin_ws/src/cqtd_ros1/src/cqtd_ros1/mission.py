@@ -171,7 +171,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--json", default="", help="write the report here")
-    ap.add_argument("launch_args", nargs="*", help="extra sim.launch args (name:=value)")
+    ap.add_argument("--launch-arg", action="append", default=[], dest="launch_args",
+                    help="extra sim.launch arg name:=value (repeatable)")
     args = ap.parse_args(argv)
     report = run_mission(args.task_file, args.task_index, args.out, args.timeout,
                          launch_args=args.launch_args, verbose=False)
