@@ -147,6 +147,11 @@ def test_grid_map_topic_and_an_all_nan_map(ros_master, geom):
         assert client.wait_for_result(rospy.Duration(20.0))
         assert not client.get_result().success
         assert "all NaN" in client.get_result().message
+        pub.publish(elevation_map_to_grid_map(flat_map(), layer="height"))  # wrong layer
+        rospy.sleep(0.5)
+        client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
+        assert client.wait_for_result(rospy.Duration(20.0))
+        assert "no layer 'elevation'" in client.get_result().message
         pub.publish(elevation_map_to_grid_map(flat_map()))
         rospy.sleep(0.5)
         client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))

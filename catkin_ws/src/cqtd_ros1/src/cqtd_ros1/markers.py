@@ -24,16 +24,19 @@ def _box(cx, cy, z, yaw, lo, hi, half_w) -> List[Point]:
 
 def team_markers(geom: TeamGeometry, robots_xy: np.ndarray, robot_yaw: np.ndarray,
                  ns: str, stamp, frame: str = "map", z: float = 0.0,
-                 every: int = 1) -> MarkerArray:
+                 every: int = 1, clear: bool = True) -> MarkerArray:
     """Boxes of robots and payload for states ``robots_xy`` [L, 2, 2], ``robot_yaw`` [L, 2]
-    (every ``every``-th state and the last), as one MarkerArray in namespace ``ns``."""
+    (every ``every``-th state and the last), as one MarkerArray in namespace ``ns``. ``clear``
+    first deletes the display's previous markers (for a new plan); without it the boxes
+    overwrite their own ids (for the moving team)."""
     arr = MarkerArray()
-    clear = Marker()
-    clear.header.frame_id = frame
-    clear.header.stamp = stamp
-    clear.ns = ns
-    clear.action = Marker.DELETEALL
-    arr.markers.append(clear)
+    if clear:
+        m = Marker()
+        m.header.frame_id = frame
+        m.header.stamp = stamp
+        m.ns = ns
+        m.action = Marker.DELETEALL
+        arr.markers.append(m)
     idx = list(range(0, len(robots_xy), max(1, every)))
     if len(robots_xy) and idx[-1] != len(robots_xy) - 1:
         idx.append(len(robots_xy) - 1)
