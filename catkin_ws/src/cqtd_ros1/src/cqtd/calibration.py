@@ -13,7 +13,9 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
+
+from cqtd.config import StrictModel
 
 #: The repository's calibration folder (the shipped defaults).
 DEFAULT_CALIBRATION_DIR = os.path.abspath(
@@ -24,11 +26,7 @@ class CalibrationError(ValueError):
     """A calibration or team file that is missing, malformed or out of range."""
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-
-class VelocityLimits(_Strict):
+class VelocityLimits(StrictModel):
     """Body-frame speed limits (SPEC section 2, Eqs. 6 and 12)."""
 
     v_x_max: float = Field(gt=0.0, le=3.0, description="m/s, |forward speed|")
@@ -43,7 +41,7 @@ class VelocityLimits(_Strict):
         return self
 
 
-class AccelerationLimits(_Strict):
+class AccelerationLimits(StrictModel):
     """Body-frame acceleration limits of the robot's velocity response."""
 
     a_x_max: float = Field(gt=0.0, le=20.0, description="m/s^2")
@@ -51,14 +49,14 @@ class AccelerationLimits(_Strict):
     alpha_max: float = Field(gt=0.0, le=40.0, description="rad/s^2")
 
 
-class Footprint(_Strict):
+class Footprint(StrictModel):
     """The robot's box, centred on base_footprint, long side along its heading."""
 
     length: float = Field(gt=0.0, le=2.0, description="m")
     width: float = Field(gt=0.0, le=2.0, description="m")
 
 
-class RobotCalibration(_Strict):
+class RobotCalibration(StrictModel):
     """One robot's calibration file."""
 
     name: str = Field(min_length=1)
@@ -69,7 +67,7 @@ class RobotCalibration(_Strict):
     step_height: float = Field(gt=0.0, le=1.0, description="m, traversable height difference")
 
 
-class Payload(_Strict):
+class Payload(StrictModel):
     """The rigid payload and the team's kinematic rules."""
 
     mount_distance: float = Field(gt=0.0, le=10.0, description="m, D")
@@ -83,7 +81,7 @@ class Payload(_Strict):
                                                   description="deg, ball-joint yaw limit")
 
 
-class TeamConfig(_Strict):
+class TeamConfig(StrictModel):
     """calibration/team.yaml."""
 
     robots: List[str] = Field(min_length=2, max_length=2,

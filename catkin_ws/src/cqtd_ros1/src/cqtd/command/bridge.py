@@ -19,16 +19,16 @@ import enum
 from typing import Optional, Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from cqtd.calibration import AccelerationLimits, VelocityLimits
+from cqtd.config import StrictModel
 from cqtd.team.timing import scale_into_limits
 
 
-class BridgeConfig(BaseModel):
+class BridgeConfig(StrictModel):
     """champ_bridge_node settings (go1_champ_bridge/config/bridge.yaml)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     rate: float = Field(50.0, ge=5.0, le=500.0, description="Hz, cmd_vel publish rate to CHAMP")
     champ_ok_rate: float = Field(20.0, ge=1.0, le=200.0, description="Hz, champ_ok publish rate")

@@ -12,8 +12,9 @@ chosen command by ``slow_scale``. Nothing valid gives zero ("idle"). Commands ar
 import math
 from typing import Dict, Optional, Sequence, Tuple
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
+from cqtd.config import StrictModel
 from cqtd.safety.monitor import SafetyLevel
 
 Twist3 = Tuple[float, float, float]
@@ -22,11 +23,7 @@ ZERO: Twist3 = (0.0, 0.0, 0.0)
 STOP, IDLE = "stop", "idle"
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-
-class MuxInput(_Strict):
+class MuxInput(StrictModel):
     """One command input (subscribed as ``cmd_vel/<name>``)."""
 
     priority: int = Field(ge=0, le=1000, description="higher wins")
@@ -39,7 +36,7 @@ def _default_inputs() -> Dict[str, MuxInput]:
             "auto": MuxInput(priority=10, timeout=0.3, deadman=False)}
 
 
-class MuxConfig(_Strict):
+class MuxConfig(StrictModel):
     """cmd_mux_node's private params (config/mux.yaml)."""
 
     inputs: Dict[str, MuxInput] = Field(default_factory=_default_inputs,

@@ -13,14 +13,12 @@ import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from cqtd.config import StrictModel
 
 Pose2 = Tuple[float, float, float]
 Twist3 = Tuple[float, float, float]
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 def team_twist_to_robot_twists(payload_twist: Sequence[float], robot_poses: Sequence[Pose2],
@@ -56,7 +54,7 @@ def team_twist_to_robot_twists(payload_twist: Sequence[float], robot_poses: Sequ
 
 
 # --------------------------------------------------------------- team teleop gating
-class TeamTeleopConfig(_Strict):
+class TeamTeleopConfig(StrictModel):
     """team_teleop_node's private params (config/teleop.yaml, section team_teleop)."""
 
     robots: List[str] = Field(["go1_a", "go1_b"], min_length=2, max_length=2,
@@ -130,7 +128,7 @@ class TeamTeleop:
 
 
 # --------------------------------------------------------------------- keyboard
-class KeyboardConfig(_Strict):
+class KeyboardConfig(StrictModel):
     """teleop_keyboard's private params (config/teleop.yaml, section teleop_keyboard)."""
 
     speed_normal: float = Field(0.2, gt=0.0, le=3.0, description="m/s, w/s: along the normal")

@@ -4,14 +4,12 @@ All variances are in SI units squared (m^2, rad^2, (m/s)^2, (rad/s)^2); process-
 are variance growth per second of prediction (see ``ProcessNoise``).
 """
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from cqtd.config import StrictModel
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-
-class ProcessNoise(_Strict):
+class ProcessNoise(StrictModel):
     """Diagonal process-noise densities q of the constant-velocity model: a prediction over dt
     seconds adds Q = diag(q) * dt to the covariance. Position and yaw terms model slip and
     unmodelled motion; velocity terms model acceleration (a random walk of the body twist)."""
@@ -24,7 +22,7 @@ class ProcessNoise(_Strict):
     wz: float = Field(default=0.5, ge=0.0, le=100.0, description="(rad/s)^2/s, yaw rate")
 
 
-class TwistVariance(_Strict):
+class TwistVariance(StrictModel):
     """A variance per body twist component."""
 
     vx: float = Field(gt=0.0, le=100.0, description="(m/s)^2")
@@ -32,7 +30,7 @@ class TwistVariance(_Strict):
     wz: float = Field(gt=0.0, le=100.0, description="(rad/s)^2")
 
 
-class PoseVariance(_Strict):
+class PoseVariance(StrictModel):
     """A variance per planar pose component."""
 
     x: float = Field(gt=0.0, le=1.0e4, description="m^2")
@@ -40,7 +38,7 @@ class PoseVariance(_Strict):
     yaw: float = Field(gt=0.0, le=100.0, description="rad^2")
 
 
-class OdomSensor(_Strict):
+class OdomSensor(StrictModel):
     """Leg odometry twist (v_x, v_y, omega in the body frame)."""
 
     gate_probability: float = Field(
@@ -51,7 +49,7 @@ class OdomSensor(_Strict):
         description="lower bound added onto the message's twist covariance diagonal")
 
 
-class ImuSensor(_Strict):
+class ImuSensor(StrictModel):
     """IMU yaw rate (angular_velocity.z) and, optionally, orientation yaw."""
 
     gate_probability: float = Field(default=0.999, gt=0.0, le=1.0,
@@ -65,7 +63,7 @@ class ImuSensor(_Strict):
     yaw_variance_floor: float = Field(default=1.0e-3, gt=0.0, le=100.0, description="rad^2")
 
 
-class PoseSensor(_Strict):
+class PoseSensor(StrictModel):
     """Absolute pose (x, y, yaw in map)."""
 
     gate_probability: float = Field(default=0.999, gt=0.0, le=1.0,
@@ -75,7 +73,7 @@ class PoseSensor(_Strict):
         description="lower bound added onto the message's pose covariance diagonal")
 
 
-class EkfConfig(_Strict):
+class EkfConfig(StrictModel):
     """The planar pose filter (``cqtd.estimation.ekf.PoseFilter``)."""
 
     history_length: float = Field(
@@ -94,7 +92,7 @@ class EkfConfig(_Strict):
     pose: PoseSensor = PoseSensor()
 
 
-class PoseEkfNodeConfig(_Strict):
+class PoseEkfNodeConfig(StrictModel):
     """Private params of ``pose_ekf_node`` (config/ekf.yaml)."""
 
     map_frame: str = Field(default="map", min_length=1, description="frame of the filtered pose")

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from cqtd.angles import angle_diff
 from cqtd.calibration import TeamGeometry
+from cqtd.config import StrictModel
 from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan, Planner, PlanResult
 from cqtd.team.constraints import check_segments
@@ -24,10 +25,9 @@ from cqtd.tracking.progress import ProgressClock, ProgressConfig
 from cqtd.tracking.reference import sample_plan
 
 
-class ExecutiveConfig(BaseModel):
+class ExecutiveConfig(StrictModel):
     """Team planner settings (config/planner.yaml)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     planner: str = Field("astar", min_length=1, description="planner name (cqtd planners)")
     time_budget: float = Field(10.0, gt=0.0, le=600.0, description="s per planning call")

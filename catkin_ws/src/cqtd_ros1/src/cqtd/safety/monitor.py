@@ -23,9 +23,10 @@ from enum import IntEnum
 from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from cqtd.calibration import TeamGeometry
+from cqtd.config import StrictModel
 from cqtd.team.constraints import relative_yaw
 from cqtd.team.kinematics import team_pose
 from cqtd.terrain.elevation_map import ElevationMap
@@ -41,11 +42,7 @@ class SafetyLevel(IntEnum):
     STOP = 2
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-
-class SafetyConfig(_Strict):
+class SafetyConfig(StrictModel):
     """Thresholds of the payload monitor (a figure above SLOW slows the team, above STOP stops it)."""
 
     # Judged on the two fused poses, so the thresholds include both estimators' noise (a few cm
@@ -85,7 +82,7 @@ class SafetyConfig(_Strict):
         return self
 
 
-class PayloadMonitorNodeConfig(_Strict):
+class PayloadMonitorNodeConfig(StrictModel):
     """payload_monitor_node's private params (config/safety.yaml)."""
 
     robots: List[str] = Field(["go1_a", "go1_b"], min_length=2, max_length=2,

@@ -28,10 +28,11 @@ from dataclasses import dataclass
 from typing import List, Literal, Optional, Sequence, Tuple
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from cqtd.angles import wrap_angle
 from cqtd.calibration import TeamGeometry
+from cqtd.config import StrictModel
 from cqtd.io.task_file import TaskSet
 from cqtd.team.kinematics import closed_chain_robots
 from cqtd.terrain.elevation_map import ElevationMap
@@ -39,11 +40,7 @@ from cqtd.terrain.elevation_map import ElevationMap
 Pose2 = Tuple[float, float, float]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-
-class SimConfig(_Strict):
+class SimConfig(StrictModel):
     """The simulated robot's response and sensor errors (go1_champ_bridge/config/mock.yaml, ``sim``)."""
 
     time_constant: float = Field(0.15, gt=0.0, le=5.0,
@@ -274,7 +271,7 @@ def mount_distance(ground_a: Sequence[float], ground_b: Sequence[float],
 
 
 # ------------------------------------------------------------------------ node configs
-class FrameConfig(_Strict):
+class FrameConfig(StrictModel):
     """Frame names ('' = derived from the node's namespace: ``<ns>/odom``, ``<ns>/base_footprint``)."""
 
     map_frame: str = Field("map", min_length=1, description="the planning frame")
@@ -282,7 +279,7 @@ class FrameConfig(_Strict):
     base_frame: str = Field("", description="robot body frame; '' = <ns>/base_footprint")
 
 
-class MockChampConfig(_Strict):
+class MockChampConfig(StrictModel):
     """mock_champ_node settings (go1_champ_bridge/config/mock.yaml)."""
 
     mode: Literal["sim", "replay"] = Field("sim", description="simulate, or replay a bag")
@@ -312,7 +309,7 @@ class MockChampConfig(_Strict):
     sim: SimConfig = Field(default_factory=SimConfig)
 
 
-class SimPayloadConfig(_Strict):
+class SimPayloadConfig(StrictModel):
     """sim_payload_node settings (go1_champ_bridge/config/sim_payload.yaml)."""
 
     robots: List[str] = Field(["go1_a", "go1_b"], min_length=2, max_length=2,

@@ -24,17 +24,14 @@ import math
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from cqtd.angles import angle_diff
+from cqtd.config import StrictModel
 from cqtd.team.timing import scale_into_limits
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-
-class TrackerConfig(_Strict):
+class TrackerConfig(StrictModel):
     """Tracking-law gains (config/tracker.yaml, key ``gains``)."""
 
     kp_x: float = Field(1.0, ge=0.0, le=20.0, description="1/s, forward error -> v_x")
@@ -54,7 +51,7 @@ class TrackerConfig(_Strict):
                           description="s, a longer gap between updates restarts the I and D terms")
 
 
-class TrackerNodeConfig(_Strict):
+class TrackerNodeConfig(StrictModel):
     """tracker_node's private params (config/tracker.yaml; robot_index is set per robot)."""
 
     robot_index: int = Field(ge=0, le=1, description="0 = robot 1 (go1_a), 1 = robot 2 (go1_b)")

@@ -12,13 +12,14 @@ and both robots are within ``goal_tolerance`` of their final references.
 
 from typing import Optional
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from cqtd.config import StrictModel
 
 
-class ProgressConfig(BaseModel):
+class ProgressConfig(StrictModel):
     """Progress-clock settings (config/planner.yaml, key ``progress``)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     lag_ok: float = Field(0.10, gt=0.0, le=2.0, description="m: full speed up to this lag")
     lag_stop: float = Field(0.30, gt=0.0, le=5.0, description="m: the clock holds at this lag")
