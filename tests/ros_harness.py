@@ -8,26 +8,18 @@ with a timeout instead of sleeping blindly.
 """
 
 import os
-import signal
-import socket
 import subprocess
 import sys
 import time
 from typing import Callable, Dict, List, Optional
+
+from cqtd_ros1.mission import free_port, stop_process_group
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 NODES = {
     "cqtd_ros1": os.path.join(REPO, "catkin_ws", "src", "cqtd_ros1", "nodes"),
     "go1_champ_bridge": os.path.join(REPO, "catkin_ws", "src", "go1_champ_bridge", "nodes"),
 }
-
-
-def free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class RosMaster:
@@ -70,25 +62,13 @@ class RosMaster:
         return proc
 
     def stop_node(self, proc: subprocess.Popen, timeout: float = 10.0) -> int:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+        stop_process_group(proc, timeout)
         return proc.returncode
 
     def shutdown(self) -> None:
         for p in self.nodes:
             self.stop_node(p)
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
+        stop_process_group(self.proc, 10.0)
 
 
 def _param(v: object) -> str:
@@ -125,3 +105,11 @@ class Recorder:
 
     def since(self, t: float):
         return [m for (rt, m) in self.msgs if rt >= t]
+
+
+def set_private_params(node_path: str, params: Dict[str, object]) -> None:
+    """Put a config dict (e.g. a parsed config/*.yaml) into a node's private namespace, as
+    the launch files' <rosparam load> does."""
+    import rospy
+    for key, value in params.items():
+        rospy.set_param("%s/%s" % (node_path, key), value)

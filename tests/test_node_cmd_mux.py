@@ -13,7 +13,7 @@ from std_msgs.msg import Bool, String
 
 from cqtd_ros1.conversions import make_twist, twist_tuple
 from cqtd_ros1.msg import SafetyStatus
-from ros_harness import Recorder, wait_for
+from ros_harness import Recorder, set_private_params, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 MUX_YAML = ROOT / "catkin_ws" / "src" / "cqtd_ros1" / "config" / "mux.yaml"
@@ -22,10 +22,6 @@ TELEOP = (-0.2, 0.1, -0.05)
 ZERO = (0.0, 0.0, 0.0)
 
 
-def set_private_params(node_path, params):
-    """Load a config dict into a node's private namespace (what the launch file's rosparam does)."""
-    for key, value in params.items():
-        rospy.set_param("%s/%s" % (node_path, key), value)
 
 
 class Inputs:

@@ -15,16 +15,12 @@ from visualization_msgs.msg import MarkerArray
 
 from cqtd_ros1.conversions import quaternion_from_yaw
 from cqtd_ros1.msg import SafetyStatus
-from ros_harness import Recorder, wait_for
+from ros_harness import Recorder, set_private_params, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 SAFETY_YAML = ROOT / "catkin_ws" / "src" / "cqtd_ros1" / "config" / "safety.yaml"
 
 
-def set_private_params(node_path, params):
-    """Load a config dict into a node's private namespace (what the launch file's rosparam does)."""
-    for key, value in params.items():
-        rospy.set_param("%s/%s" % (node_path, key), value)
 
 
 def monitor_params():

@@ -14,7 +14,7 @@ from nav_msgs.msg import Odometry
 from std_msgs.msg import Bool
 
 from cqtd_ros1.conversions import make_twist, quaternion_from_yaw, twist_tuple
-from ros_harness import Recorder, wait_for
+from ros_harness import Recorder, set_private_params, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 TELEOP_YAML = ROOT / "catkin_ws" / "src" / "cqtd_ros1" / "config" / "teleop.yaml"
@@ -22,10 +22,6 @@ ROBOTS = ("go1_a", "go1_b")
 ZERO = (0.0, 0.0, 0.0)
 
 
-def set_private_params(node_path, params):
-    """Load a config dict into a node's private namespace (what the launch file's rosparam does)."""
-    for key, value in params.items():
-        rospy.set_param("%s/%s" % (node_path, key), value)
 
 
 class Operator:

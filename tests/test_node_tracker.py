@@ -16,17 +16,13 @@ from std_msgs.msg import Float64
 from cqtd.planning.base import Plan
 from cqtd_ros1.conversions import plan_to_msg, quaternion_from_yaw
 from cqtd_ros1.msg import TeamPlan, TeamProgress
-from ros_harness import Recorder, wait_for
+from ros_harness import Recorder, set_private_params, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACKER_YAML = ROOT / "catkin_ws" / "src" / "cqtd_ros1" / "config" / "tracker.yaml"
 LIMITS = (0.50, 0.25, 0.50)   # calibration/go1_a.yaml
 
 
-def set_private_params(node_path, params):
-    """Load a config dict into a node's private namespace (what the launch file's rosparam does)."""
-    for key, value in params.items():
-        rospy.set_param("%s/%s" % (node_path, key), value)
 
 
 def is_zero(t):

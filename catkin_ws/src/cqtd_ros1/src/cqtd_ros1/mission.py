@@ -34,7 +34,8 @@ class MissionReport:
     bag: str = ""
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A free TCP port on the loopback interface (for a private roscore)."""
     s = socket.socket()
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
@@ -42,7 +43,9 @@ def _free_port() -> int:
     return port
 
 
-def _stop(proc: subprocess.Popen, timeout: float = 20.0) -> None:
+def stop_process_group(proc: subprocess.Popen, timeout: float = 20.0) -> None:
+    """SIGINT a process started with start_new_session (so its shutdown hooks run), SIGKILL
+    after ``timeout`` s."""
     if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGINT)
         try:
@@ -60,7 +63,7 @@ def run_mission(task_file: str, task_index: int, out_dir: str, timeout_s: float 
 
     task = load_tasks(task_file).tasks[task_index]
     os.makedirs(out_dir, exist_ok=True)
-    port = _free_port()
+    port = free_port()
     env = dict(os.environ, ROS_MASTER_URI="http://127.0.0.1:%d" % port, ROS_IP="127.0.0.1")
     env.setdefault("ROS_HOME", os.path.join(out_dir, "ros_home"))
     env.setdefault("ROS_LOG_DIR", os.path.join(out_dir, "ros_log"))
@@ -86,8 +89,8 @@ def run_mission(task_file: str, task_index: int, out_dir: str, timeout_s: float 
         _drive(task, report, timeout_s, verbose)
     finally:
         if launch is not None:
-            _stop(launch, 30.0)
-        _stop(core)
+            stop_process_group(launch, 30.0)
+        stop_process_group(core)
         log.close()
     return report
 
