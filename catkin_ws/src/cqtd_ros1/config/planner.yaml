@@ -12,8 +12,8 @@ goal_yaw_tolerance_deg: 15.0  # deg: and its yaw this close, when the goal has o
 
 # The shared progress clock: full speed while both robots lag less than lag_ok, held at lag_stop.
 progress:
-  lag_ok: 0.10            # m; default 0.10, range (0, 2]
-  lag_stop: 0.30          # m; default 0.30, range (0, 5], > lag_ok
+  lag_ok: 0.05            # m; default 0.05, range (0, 2]
+  lag_stop: 0.20          # m; default 0.20, range (0, 5], > lag_ok
   goal_tolerance: 0.15    # m: each robot this close to its last planned pose ends the plan; default 0.15
   max_step: 0.2           # s: longest time step integrated at once (after a stall); default 0.2
 

@@ -21,8 +21,8 @@ class ProgressConfig(StrictModel):
     """Progress-clock settings (config/planner.yaml, key ``progress``)."""
 
 
-    lag_ok: float = Field(0.10, gt=0.0, le=2.0, description="m: full speed up to this lag")
-    lag_stop: float = Field(0.30, gt=0.0, le=5.0, description="m: the clock holds at this lag")
+    lag_ok: float = Field(0.05, gt=0.0, le=2.0, description="m: full speed up to this lag")
+    lag_stop: float = Field(0.20, gt=0.0, le=5.0, description="m: the clock holds at this lag")
     goal_tolerance: float = Field(0.15, gt=0.0, le=1.0,
                                   description="m: each robot this close to its last state")
     max_step: float = Field(0.2, gt=0.0, le=1.0,
