@@ -162,3 +162,31 @@ def test_grid_map_topic_and_an_all_nan_map(ros_master, geom):
     finally:
         team.stop()
         ros_master.stop_node(proc)
+
+
+def test_teleop_hand_back_replans_from_where_the_team_is(ros_master, geom, map_file):
+    from std_msgs.msg import String
+
+    ns = "/t_planner_handback"
+    xy = mounts_from_payload(np.array([START[:2]]), np.array([START[2]]), 1.2)[0]
+    team = Team(ns, geom, xy, [START[2] + math.pi / 2] * 2)
+    plans = Recorder(ns + "/team/plan", TeamPlan)
+    mux = rospy.Publisher(ns + "/go1_a/mux/active", String, queue_size=5, latch=True)
+    proc = start_planner(ros_master, ns, map_file=map_file, replan_cooldown=0.5)
+    try:
+        client = _client(ns)
+        client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
+        wait_for(lambda: plans.last is not None, 20.0, "the first plan")
+        # The operator drives the team 0.3 m sideways by teleop, then releases it.
+        mux.publish(String("teleop"))
+        team.xy = team.xy + np.array([0.0, 0.3])
+        rospy.sleep(0.5)
+        mux.publish(String("auto"))
+        wait_for(lambda: len(plans.msgs) >= 2, 20.0, "a replan after the hand-back")
+        new = plans.last
+        assert "teleop handed back" in new.message
+        assert new.robot1[0].y == pytest.approx(team.xy[0][1], abs=1e-6)   # from where it is
+        client.cancel_goal()
+    finally:
+        team.stop()
+        ros_master.stop_node(proc)
