@@ -5,6 +5,7 @@ from typing import Callable, Dict, List
 from cqtd.calibration import TeamGeometry
 from cqtd.planning.astar import AStarPlanner
 from cqtd.planning.base import Planner
+from cqtd.planning.rrtstar import RRTStarPlanner
 
 
 class UnknownPlannerError(ValueError):
@@ -14,6 +15,7 @@ class UnknownPlannerError(ValueError):
 #: name -> factory(geometry) -> Planner. Later planners (cqtd, rrtstar, dqn) register here.
 _FACTORIES: Dict[str, Callable[[TeamGeometry], Planner]] = {
     "astar": AStarPlanner,
+    "rrtstar": RRTStarPlanner,
 }
 
 
