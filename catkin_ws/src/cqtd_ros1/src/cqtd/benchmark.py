@@ -23,6 +23,10 @@ from cqtd.planning.base import Planner
 from cqtd.terrain.elevation_map import ElevationMap
 from cqtd.terrain.generator import TerrainConfig, generate_tasks
 
+#: Terrain seeds from here up are the held-out test split: benchmarks draw from them, dataset
+#: generation refuses them.
+TEST_FIRST_SEED = 1_000_000
+
 
 @dataclass
 class Row:

@@ -1,4 +1,4 @@
-"""``cqtd``: the command line (terrain, plan, check, show, benchmark).
+"""``cqtd``: the command line (terrain, plan, check, show, benchmark, dataset, train).
 
 Bad input -- a missing or malformed file, NaN starts, a start in collision, an unknown
 planner -- is one line on stderr ("cqtd: error: ...") and exit code 2, never a traceback.
@@ -10,6 +10,7 @@ import os
 import sys
 from typing import List, Optional
 
+from cqtd.benchmark import TEST_FIRST_SEED
 from cqtd.calibration import DEFAULT_CALIBRATION_DIR, CalibrationError, TeamGeometry
 
 
@@ -150,6 +151,39 @@ def cmd_benchmark(args) -> int:
     return 0
 
 
+def cmd_dataset(args) -> int:
+    from pydantic import ValidationError
+
+    from cqtd.learning.dataset import (DatasetConfig, DatasetError, build_dataset,
+                                       describe_throughput)
+
+    try:
+        cfg = DatasetConfig(first_seed=args.first_seed, n_maps=args.maps,
+                            tasks_per_map=args.tasks_per_map, horizon=args.horizon,
+                            time_budget_s=args.time_budget, maps_per_shard=args.maps_per_shard,
+                            engine=args.engine,
+                            calibration_dir=(None if os.path.abspath(args.calibration)
+                                             == os.path.abspath(DEFAULT_CALIBRATION_DIR)
+                                             else os.path.abspath(args.calibration)))
+    except ValidationError as err:
+        first = err.errors()[0]
+        raise CliError("dataset: %s: %s" % (".".join(str(p) for p in first["loc"]) or "config",
+                                            first["msg"])) from None
+    try:
+        manifest = build_dataset(args.out, cfg, workers=args.workers, progress=True)
+    except DatasetError as err:
+        raise CliError(str(err)) from None
+    print(describe_throughput(manifest))
+    print(os.path.join(args.out, "manifest.json"))
+    return 0
+
+
+def cmd_train(args) -> int:
+    from cqtd.learning.train import main as train_main
+
+    return int(train_main(args.train_args) or 0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cqtd", description=__doc__.split("\n")[0])
     p.add_argument("--calibration", default=DEFAULT_CALIBRATION_DIR,
@@ -189,8 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("benchmark", help="SPEC 6 benchmark on generated tasks")
     b.add_argument("--planners", default="astar", help="comma-separated planner names")
-    b.add_argument("--first-seed", type=int, default=1_000_000,
-                   help="first map seed (the test split starts at 1,000,000)")
+    b.add_argument("--first-seed", type=int, default=TEST_FIRST_SEED,
+                   help="first map seed (the held-out test split starts at %d)" % TEST_FIRST_SEED)
     b.add_argument("--maps", type=int, default=20)
     b.add_argument("--tasks-per-map", type=int, default=5)
     b.add_argument("--time-budget", type=float, default=10.0, help="s per task and planner")
@@ -198,6 +232,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="s for the astar re-run that settles unsolved tasks' feasibility")
     b.add_argument("--out", default="results/benchmark")
     b.set_defaults(func=cmd_benchmark)
+
+    d = sub.add_parser("dataset", help="expert (astar) dataset for the diffusion planner")
+    d.add_argument("--out", required=True, help="dataset folder (shards + manifest.json); "
+                                                "rerun to resume")
+    d.add_argument("--first-seed", type=int, default=0, help="first map seed (< 1,000,000)")
+    d.add_argument("--maps", type=int, default=100)
+    d.add_argument("--tasks-per-map", type=int, default=10)
+    d.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes")
+    d.add_argument("--horizon", type=int, default=64, help="L, states per trajectory")
+    d.add_argument("--time-budget", type=float, default=10.0, help="s per task for astar")
+    d.add_argument("--maps-per-shard", type=int, default=10)
+    d.add_argument("--engine", choices=("local", "ray"), default="local")
+    d.set_defaults(func=cmd_dataset)
+    tr = sub.add_parser("train", help="train the diffusion planner (options: cqtd train -- -h)",
+                        add_help=False)
+    tr.add_argument("train_args", nargs=argparse.REMAINDER,
+                    help="--data DIR --out DIR --steps N --batch B [--resume] ...")
+    tr.set_defaults(func=cmd_train)
     return p
 
 
@@ -209,7 +261,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     from cqtd.terrain.elevation_map import MapError
     from cqtd.terrain.generator import TerrainGenerationError
 
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if args.command == "train":          # everything after `train` belongs to the trainer
+        args.train_args = extra + list(args.train_args)
+    elif extra:
+        parser.error("unrecognized arguments: %s" % " ".join(extra))
     try:
         return args.func(args)
     except (CliError, CalibrationError, TaskFileError, PlanFileError, MapError,

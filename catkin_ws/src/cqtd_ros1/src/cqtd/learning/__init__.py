@@ -1,0 +1,1 @@
+"""Learning-based planners: dataset, trajectory representation, diffusion model, training."""

@@ -1,0 +1,481 @@
+"""The expert dataset the diffusion planner learns from (``cqtd dataset``).
+
+For each terrain seed: ``generate_tasks``, plan every task with the expert ``AStarPlanner``,
+keep the plans the checker (``check_plan``) accepts, and turn each into one *sample*:
+
+=================  ======================  ==================================================
+key                shape, dtype            meaning
+=================  ======================  ==================================================
+``height_map``     float32 [N, 2, W, W]    ``trajectory.height_window``: channel 0 terrain
+                                           height minus ``z_ref`` (m; ``unknown_fill_m`` where
+                                           unknown / off the map), channel 1 unknown mask
+                                           (1 = unknown); W = ``window_cells`` cells over
+                                           ``window_m`` m, in the task frame
+``trajectory``     float32 [N, L, C]       ``plan_to_channels`` of the expert plan (L =
+                                           ``horizon`` states uniform in time), task frame
+``duration``       float32 [N]             the expert plan's duration, s
+``start``          float64 [N, 3]          task start payload (x, y, psi), map frame
+``start_headings`` float64 [N, 2]          robots' start headings, map frame, rad
+``goal``           float64 [N, 3]          task goal (x, y, psi), map frame; psi 0 when free
+``goal_local``     float32 [N, 3]          the goal in the task frame; psi 0 when free
+``goal_has_yaw``   bool [N]                False: the goal's psi is free (NaN in the task)
+``z_ref``          float32 [N]             m, mean terrain height under the robots at the start
+``map_seed``       int64 [N]               terrain seed (decides the split)
+``task_index``     int32 [N]               task's index on its map
+``scenario``       str [N]                 the generator's scenario label
+=================  ======================  ==================================================
+
+The task frame is ``trajectory.LocalFrame``: origin at the start payload centre, x along the
+start payload yaw; so ``trajectory[:, 0]`` is (0, 0, 1, 0, ...) up to the robots' headings.
+
+Files: ``out_dir/shard_<first_seed>_<k>.npz`` (shard k holds the samples of the map seeds
+first_seed + k * maps_per_shard ... + maps_per_shard - 1, sorted by seed, then task) and
+``out_dir/manifest.json`` (config, completed shards with their seeds and sample counts, split
+rule, code revision, throughput of each run). Both are written atomically (tmp file +
+``os.replace``), the manifest after each shard, so a killed run leaves only complete shards
+behind and a rerun with the same config plans only the shards the manifest does not list.
+
+Splits go by terrain seed: ``seed % validation_modulus == validation_residue`` -> validation,
+else train. Seeds from ``TEST_FIRST_SEED`` (1,000,000: the benchmark's held-out maps) up are
+the test split; the config refuses them, so this command never generates test maps.
+
+Determinism: the shards' arrays depend only on the config, not on the worker count or
+engine, as long as no task hits ``time_budget_s`` (the expert is deterministic; a timed-out
+task depends on machine speed: the manifest counts them).
+"""
+
+import json
+import math
+import os
+import time
+from typing import Any, Dict, Iterator, List, Literal, Optional, Tuple
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from cqtd.benchmark import TEST_FIRST_SEED
+from cqtd.config import StrictModel
+from cqtd.learning.trajectory import (CHANNEL_NAMES, N_CHANNELS, height_window, local_frame,
+                                      plan_to_channels)
+
+#: Map seeds from here up are the held-out test split (the benchmark's default first seed).
+#: Format tag of ``manifest.json``.
+MANIFEST_FORMAT = "cqtd-dataset/1"
+MANIFEST_NAME = "manifest.json"
+SPLITS = ("train", "validation", "test")
+
+
+class DatasetError(RuntimeError):
+    """A dataset folder that cannot be resumed or read (other config, missing shard, ...)."""
+
+
+class DatasetConfig(StrictModel):
+    """What ``build_dataset`` generates; stored in the manifest (a rerun must match it)."""
+
+    first_seed: int = Field(ge=0, description="first terrain seed")
+    n_maps: int = Field(ge=1, description="maps: seeds first_seed .. first_seed + n_maps - 1")
+    tasks_per_map: int = Field(default=10, ge=1, description="tasks generated per map")
+    horizon: int = Field(default=64, ge=2, le=4096, description="L, states per trajectory")
+    window_m: float = Field(default=16.0, gt=0.0, le=200.0,
+                            description="m, side of the height window around the start-goal "
+                                        "midpoint")
+    window_cells: int = Field(default=64, ge=2, le=1024, description="W, cells per window side")
+    unknown_fill_m: float = Field(default=0.0, ge=-10.0, le=10.0,
+                                  description="m relative to z_ref, height written to unknown / "
+                                              "off-map window cells (their mask channel is 1)")
+    time_budget_s: float = Field(default=10.0, gt=0.0, le=3600.0,
+                                 description="s, the expert's budget per task")
+    maps_per_shard: int = Field(default=10, ge=1,
+                                description="map seeds per shard (samples per shard <= this x "
+                                            "tasks_per_map)")
+    validation_modulus: int = Field(default=10, ge=2)
+    validation_residue: int = Field(default=9, ge=0,
+                                    description="seed % validation_modulus == this -> validation")
+    engine: Literal["local", "ray"] = Field(default="local",
+                                            description="local: multiprocessing.Pool; ray: "
+                                                        "ray.util.multiprocessing.Pool")
+    terrain: Dict[str, Any] = Field(default_factory=dict,
+                                    description="TerrainConfig fields to override (JSON values;"
+                                                " lists become tuples)")
+    calibration_dir: Optional[str] = Field(default=None,
+                                           description="team calibration folder; None = the "
+                                                       "shipped calibration/")
+
+    @model_validator(mode="after")
+    def _check(self) -> "DatasetConfig":
+        if self.first_seed + self.n_maps > TEST_FIRST_SEED:
+            raise ValueError("map seeds %d..%d reach the test split (seeds >= %d are held out "
+                             "for the benchmark)" % (self.first_seed,
+                                                     self.first_seed + self.n_maps - 1,
+                                                     TEST_FIRST_SEED))
+        if self.validation_residue >= self.validation_modulus:
+            raise ValueError("validation_residue must be below validation_modulus")
+        self.terrain_config()  # unknown keys / bad values fail here, not in a worker
+        return self
+
+    def terrain_config(self):
+        """The ``TerrainConfig`` of the maps (its defaults with ``terrain`` overridden)."""
+        from cqtd.terrain.generator import TerrainConfig
+
+        try:
+            return TerrainConfig(**{k: _tuples(v) for k, v in self.terrain.items()})
+        except TypeError as err:
+            raise ValueError("terrain: %s" % err) from err
+
+    def split_of(self, seed: int) -> str:
+        """The split ("train", "validation", "test") of a terrain seed."""
+        return split_of(seed, self.validation_modulus, self.validation_residue)
+
+    @property
+    def n_shards(self) -> int:
+        return (self.n_maps + self.maps_per_shard - 1) // self.maps_per_shard
+
+    def shard_seeds(self, k: int) -> List[int]:
+        """The map seeds of shard k."""
+        lo = self.first_seed + k * self.maps_per_shard
+        return list(range(lo, min(lo + self.maps_per_shard, self.first_seed + self.n_maps)))
+
+    def shard_name(self, k: int) -> str:
+        return "shard_%d_%d.npz" % (self.first_seed, k)
+
+    def sample_key(self) -> Dict[str, Any]:
+        """The config fields that decide the samples (all but the execution ``engine``)."""
+        return self.model_dump(mode="json", exclude={"engine"})
+
+
+def split_of(seed: int, modulus: int = 10, residue: int = 9) -> str:
+    """The split of a terrain seed: test from ``TEST_FIRST_SEED``, else validation when
+    ``seed % modulus == residue``, else train."""
+    if seed >= TEST_FIRST_SEED:
+        return "test"
+    return "validation" if seed % modulus == residue else "train"
+
+
+def _tuples(v: Any) -> Any:
+    return tuple(_tuples(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+
+# ------------------------------------------------------------------------ one map (worker)
+def _empty_samples(cfg: DatasetConfig) -> Dict[str, np.ndarray]:
+    W, L = cfg.window_cells, cfg.horizon
+    return {
+        "height_map": np.zeros((0, 2, W, W), np.float32),
+        "trajectory": np.zeros((0, L, N_CHANNELS), np.float32),
+        "duration": np.zeros(0, np.float32),
+        "start": np.zeros((0, 3)), "start_headings": np.zeros((0, 2)), "goal": np.zeros((0, 3)),
+        "goal_local": np.zeros((0, 3), np.float32), "goal_has_yaw": np.zeros(0, bool),
+        "z_ref": np.zeros(0, np.float32), "map_seed": np.zeros(0, np.int64),
+        "task_index": np.zeros(0, np.int32), "scenario": np.zeros(0, "<U16"),
+    }
+
+
+def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
+    """The samples of one terrain seed and its figures (tasks, planned, valid, times)."""
+    from cqtd.calibration import DEFAULT_CALIBRATION_DIR, TeamGeometry
+    from cqtd.checking.checker import check_plan
+    from cqtd.planning.astar import AStarPlanner
+    from cqtd.team.kinematics import closed_chain_robots
+    from cqtd.terrain.generator import TerrainGenerationError, generate_tasks
+
+    t0 = time.perf_counter()
+    geom = TeamGeometry.load(cfg.calibration_dir or DEFAULT_CALIBRATION_DIR)
+    stats: Dict[str, Any] = {"seed": seed, "tasks": 0, "planned": 0, "valid": 0,
+                             "timed_out": 0, "generation_failed": False, "plan_s": 0.0}
+    rows: List[Dict[str, Any]] = []
+    try:
+        emap, tasks = generate_tasks(seed, cfg.terrain_config(), cfg.tasks_per_map,
+                                     geometry=geom)
+    except TerrainGenerationError:
+        stats["generation_failed"] = True
+        tasks = []
+    planner = AStarPlanner(geom)  # one per map: it keeps the map's C-space between tasks
+    for task in tasks:
+        stats["tasks"] += 1
+        res = planner.plan(emap, task, cfg.time_budget_s)
+        stats["plan_s"] += res.planning_time_s
+        if not res.success:
+            stats["timed_out"] += "time budget" in res.message
+            continue
+        stats["planned"] += 1
+        if not check_plan(emap, geom, task, res.plan).valid:
+            continue
+        stats["valid"] += 1
+        frame = local_frame(task.start, task.goal)
+        robots = closed_chain_robots(emap, geom, np.array([task.start[:2]]),
+                                     np.array([task.start[2]]))[0]
+        z_ref = float(np.mean(emap.height_at(robots[:, 0], robots[:, 1])))
+        goal_local = frame.goal_local
+        rows.append({
+            "height_map": height_window(emap, frame, cfg.window_m, cfg.window_cells,
+                                        cfg.unknown_fill_m, z_ref),
+            "trajectory": plan_to_channels(frame.plan_to_local(res.plan), cfg.horizon),
+            "duration": res.plan.duration,
+            "start": task.start, "start_headings": task.start_headings,
+            "goal": np.nan_to_num(np.asarray(task.goal, dtype=np.float64), nan=0.0),
+            "goal_local": np.nan_to_num(goal_local, nan=0.0),
+            "goal_has_yaw": task.goal_has_yaw, "z_ref": z_ref, "map_seed": seed,
+            "task_index": task.index, "scenario": task.scenario,
+        })
+    out = _empty_samples(cfg)
+    if rows:
+        out = {k: np.stack([np.asarray(r[k]) for r in rows]).astype(v.dtype)
+               for k, v in out.items()}
+    stats["worker_s"] = time.perf_counter() - t0
+    return out, stats
+
+
+def _map_job(job: Tuple[int, str]) -> Tuple[int, Dict[str, np.ndarray], Dict[str, Any]]:
+    """Pool entry point: (seed, config JSON) -> (seed, samples, figures)."""
+    seed, cfg_json = job
+    samples, stats = map_samples(seed, DatasetConfig.model_validate_json(cfg_json))
+    return seed, samples, stats
+
+
+# ------------------------------------------------------------------------------- engines
+class _InProcessPool:
+    """One worker: the jobs run in this process (same interface as ``Pool``)."""
+
+    def imap_unordered(self, fn, jobs, chunksize: int = 1) -> Iterator[Any]:
+        return map(fn, jobs)
+
+    def __enter__(self) -> "_InProcessPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+
+def make_pool(engine: str, workers: int):
+    """A context-managed pool with ``imap_unordered`` for ``engine`` ("local" or "ray")."""
+    if engine == "ray":
+        try:
+            from ray.util.multiprocessing import Pool as RayPool
+        except ImportError as err:
+            raise DatasetError("engine 'ray' needs the ray package (pip install 'ray[default]');"
+                               " it is not installed: use engine 'local'") from err
+        return RayPool(processes=workers)
+    if engine != "local":
+        raise DatasetError("unknown engine %r (local, ray)" % engine)
+    if workers <= 1:
+        return _InProcessPool()
+    import multiprocessing
+
+    return multiprocessing.get_context("spawn").Pool(processes=workers)
+
+
+# ---------------------------------------------------------------------------- the writer
+def _atomic_savez(path: str, arrays: Dict[str, np.ndarray]) -> None:
+    tmp = path + ".tmp.npz"
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def _atomic_json(path: str, obj: Any) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=1, sort_keys=False)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def code_revision() -> Optional[str]:
+    """The commit of the repository holding this file (read from .git, no git process), or
+    None where there is no repository."""
+    d = os.path.dirname(os.path.abspath(__file__))
+    while True:
+        git = os.path.join(d, ".git")
+        if os.path.isdir(git):
+            break
+        parent = os.path.dirname(d)
+        if parent == d:
+            return None
+        d = parent
+    try:
+        with open(os.path.join(git, "HEAD")) as f:
+            head = f.read().strip()
+        if not head.startswith("ref:"):
+            return head or None
+        ref = head.split(":", 1)[1].strip()
+        path = os.path.join(git, ref)
+        if os.path.isfile(path):
+            with open(path) as f:
+                return f.read().strip() or None
+        packed = os.path.join(git, "packed-refs")
+        if os.path.isfile(packed):
+            with open(packed) as f:
+                for line in f:
+                    parts = line.split()
+                    if len(parts) == 2 and parts[1] == ref:
+                        return parts[0]
+    except OSError:
+        return None
+    return None
+
+
+def read_manifest(out_dir: str) -> Optional[Dict[str, Any]]:
+    """The folder's manifest, or None when it has none."""
+    path = os.path.join(out_dir, MANIFEST_NAME)
+    if not os.path.isfile(path):
+        return None
+    try:
+        with open(path) as f:
+            m = json.load(f)
+    except (OSError, ValueError) as err:
+        raise DatasetError("%s: unreadable manifest (%s)" % (path, err)) from err
+    if m.get("format") != MANIFEST_FORMAT:
+        raise DatasetError("%s: not a %s manifest" % (path, MANIFEST_FORMAT))
+    return m
+
+
+def _new_manifest(cfg: DatasetConfig) -> Dict[str, Any]:
+    return {
+        "format": MANIFEST_FORMAT,
+        "config": cfg.sample_key(),
+        "channels": list(CHANNEL_NAMES),
+        "frame": "task frame: origin at the start payload centre, x along the start payload "
+                 "yaw psi0, y to its left; angles are map-frame angles minus psi0",
+        "height_map": "[2, W, W]: 0 = terrain height - z_ref (m), unknown_fill_m where unknown;"
+                      " 1 = unknown mask; rows along task-frame y, columns along x, centred on "
+                      "the start-goal midpoint",
+        "split_rule": "seed >= %d: test (never generated here); seed %% %d == %d: validation; "
+                      "else train" % (TEST_FIRST_SEED, cfg.validation_modulus,
+                                      cfg.validation_residue),
+        "code_revision": code_revision(),
+        "shards": [],
+        "totals": {},
+        "runs": [],
+    }
+
+
+def _totals(shards: List[Dict[str, Any]]) -> Dict[str, Any]:
+    keys = ("samples", "train", "validation", "maps", "tasks", "planned", "valid", "timed_out",
+            "generation_failed")
+    return {k: int(sum(s[k] for s in shards)) for k in keys}
+
+
+def build_dataset(out_dir: str, config: DatasetConfig, workers: Optional[int] = None,
+                  progress: bool = True) -> Dict[str, Any]:
+    """Generate (or finish) the dataset of ``config`` in ``out_dir``; returns the manifest.
+
+    Maps are planned in parallel (``workers`` processes, default ``os.cpu_count()``; engine
+    ``config.engine``); the parent writes each shard once all its map seeds are in.
+
+    Raises:
+        DatasetError: ``out_dir`` holds a dataset of another config, or the engine is missing.
+    """
+    workers = max(1, int(workers or os.cpu_count() or 1))
+    os.makedirs(out_dir, exist_ok=True)
+    manifest = read_manifest(out_dir)
+    if manifest is None:
+        manifest = _new_manifest(config)
+    elif manifest["config"] != config.sample_key():
+        raise DatasetError("%s holds a dataset of another config; use a new folder (its config:"
+                           " %s)" % (out_dir, json.dumps(manifest["config"], sort_keys=True)))
+    done = {s["index"] for s in manifest["shards"]
+            if os.path.isfile(os.path.join(out_dir, s["file"]))}
+    manifest["shards"] = [s for s in manifest["shards"] if s["index"] in done]
+    pending = [k for k in range(config.n_shards) if k not in done]
+    seed_shard = {seed: k for k in pending for seed in config.shard_seeds(k)}
+    buffers: Dict[int, Dict[int, Tuple[Dict[str, np.ndarray], Dict[str, Any]]]] = \
+        {k: {} for k in pending}
+    cfg_json = config.model_dump_json()
+    jobs = [(seed, cfg_json) for seed in sorted(seed_shard)]
+
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    n_samples = 0
+    worker_s = 0.0
+    with make_pool(config.engine, min(workers, max(1, len(jobs)))) as pool, \
+            tqdm(total=len(jobs), desc="dataset", unit="map", disable=not progress) as bar:
+        for seed, samples, stats in pool.imap_unordered(_map_job, jobs, chunksize=1):
+            k = seed_shard[seed]
+            buffers[k][seed] = (samples, stats)
+            n_samples += len(samples["map_seed"])
+            worker_s += stats["worker_s"]
+            bar.update(1)
+            bar.set_postfix(samples=n_samples)
+            if len(buffers[k]) == len(config.shard_seeds(k)):
+                manifest["shards"].append(_write_shard(out_dir, config, k, buffers.pop(k)))
+                manifest["shards"].sort(key=lambda s: s["index"])
+                manifest["totals"] = _totals(manifest["shards"])
+                _atomic_json(os.path.join(out_dir, MANIFEST_NAME), manifest)
+    wall = time.perf_counter() - t0
+    manifest["runs"].append({
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "engine": config.engine, "workers": workers, "cpu_count": os.cpu_count(),
+        "maps": len(jobs), "shards_written": len(pending), "samples": n_samples,
+        "wall_s": round(wall, 3), "worker_s": round(worker_s, 3),
+        "samples_per_core_s": (n_samples / (wall * workers)) if jobs and wall > 0 else None,
+        "samples_per_worker_s": (n_samples / worker_s) if worker_s > 0 else None,
+    })
+    manifest["totals"] = _totals(manifest["shards"])
+    _atomic_json(os.path.join(out_dir, MANIFEST_NAME), manifest)
+    return manifest
+
+
+def _write_shard(out_dir: str, cfg: DatasetConfig, k: int,
+                 per_seed: Dict[int, Tuple[Dict[str, np.ndarray], Dict[str, Any]]]
+                 ) -> Dict[str, Any]:
+    """Write shard k (its maps' samples in seed order) and return its manifest entry."""
+    seeds = sorted(per_seed)
+    parts = [per_seed[s][0] for s in seeds]
+    arrays = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    name = cfg.shard_name(k)
+    _atomic_savez(os.path.join(out_dir, name), arrays)
+    stats = [per_seed[s][1] for s in seeds]
+    n_val = int(sum(len(per_seed[s][0]["map_seed"]) for s in seeds
+                    if cfg.split_of(s) == "validation"))
+    n = len(arrays["map_seed"])
+    return {
+        "index": k, "file": name, "seeds": [seeds[0], seeds[-1]], "maps": len(seeds),
+        "samples": n, "train": n - n_val, "validation": n_val,
+        "tasks": int(sum(s["tasks"] for s in stats)),
+        "planned": int(sum(s["planned"] for s in stats)),
+        "valid": int(sum(s["valid"] for s in stats)),
+        "timed_out": int(sum(s["timed_out"] for s in stats)),
+        "generation_failed": int(sum(s["generation_failed"] for s in stats)),
+        "plan_s": round(float(sum(s["plan_s"] for s in stats)), 3),
+    }
+
+
+# ---------------------------------------------------------------------------- the reader
+def load_shards(out_dir: str, split: str = "train") -> Dict[str, np.ndarray]:
+    """The samples of ``split`` ("train", "validation" or "all") of the folder's completed
+    shards, stacked (keys as in the module docstring), in shard then seed order."""
+    if split not in ("train", "validation", "all"):
+        raise ValueError("split must be 'train', 'validation' or 'all', got %r" % split)
+    manifest = read_manifest(out_dir)
+    if manifest is None:
+        raise DatasetError("%s: no %s (not a dataset folder)" % (out_dir, MANIFEST_NAME))
+    cfg = DatasetConfig.model_validate_json(json.dumps(manifest["config"]))
+    parts = []
+    for entry in manifest["shards"]:
+        path = os.path.join(out_dir, entry["file"])
+        if not os.path.isfile(path):
+            raise DatasetError("%s: shard listed in the manifest is missing" % path)
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        if split != "all":
+            keep = np.array([cfg.split_of(int(s)) == split for s in arrays["map_seed"]],
+                            dtype=bool).reshape(-1)
+            arrays = {k: v[keep] for k, v in arrays.items()}
+        parts.append(arrays)
+    if not parts:
+        return _empty_samples(cfg)
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def describe_throughput(manifest: Dict[str, Any]) -> str:
+    """One line on the last run's throughput."""
+    run = manifest["runs"][-1] if manifest.get("runs") else None
+    tot = manifest.get("totals", {})
+    if run is None:
+        return "no run recorded"
+    spc = run["samples_per_core_s"]
+    return ("%d samples from %d maps this run in %.1f s on %d worker(s): %s samples per "
+            "core-second; dataset: %d samples (%d train, %d validation) of %d tasks"
+            % (run["samples"], run["maps"], run["wall_s"], run["workers"],
+               "n/a" if spc is None or not math.isfinite(spc) else "%.3f" % spc,
+               tot.get("samples", 0), tot.get("train", 0), tot.get("validation", 0),
+               tot.get("tasks", 0)))

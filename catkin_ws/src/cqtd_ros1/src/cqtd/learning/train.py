@@ -1,0 +1,446 @@
+"""Training of the conditional diffusion model: the upper level of CQTD (paper Eqs. 1 and 8).
+
+min_theta E_{c, S_0, k, eps} || eps - eps_theta(sqrt(abar_k) S_0 + sqrt(1 - abar_k) eps, k | c) ||^2
+over the expert dataset D = {c, S*}, with Adam and an exponential moving average (EMA) of the
+weights; the EMA weights are the ones shipped.
+
+``out_dir`` after (or during) a run:
+
+    model/            the EMA model as a checkpoint folder (``cqtd.learning.checkpoint``),
+                      rewritten at every checkpoint and at the end
+    train_state.pt    everything needed to resume: weights, optimiser, EMA, step, RNG states,
+                      losses (torch.save, loads with weights_only=True), replaced atomically
+    train_log.jsonl   one line per validation: step, train loss (mean since the last), val loss
+
+Runs on cuda when available, else cpu. Under ``torchrun`` (WORLD_SIZE > 1) it joins the process
+group, each rank draws its own part of every epoch (DistributedSampler) and gradients are
+averaged by DistributedDataParallel; rank 0 alone writes files.
+
+CLI: ``python -m cqtd.learning.train --data DIR --out DIR [--steps N] [--batch B] [--resume]``.
+"""
+
+import argparse
+import copy
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Dict, List, Literal, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from pydantic import Field, ValidationError
+
+from cqtd.config import StrictModel
+from cqtd.learning.checkpoint import CheckpointConfig, save_checkpoint
+from cqtd.learning.model import ModelConfig, TrajectoryDenoiser, parameter_counts
+from cqtd.learning.normalizer import Normalizer
+from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig
+
+STATE_FILE, LOG_FILE, MODEL_DIR = "train_state.pt", "train_log.jsonl", "model"
+KEYS = ("height", "start", "goal", "traj")
+
+
+class TrainError(ValueError):
+    """Bad training data, a training state that does not fit the config, or a missing part."""
+
+
+class TrainConfig(StrictModel):
+    """Training run settings; ``model`` and ``schedule`` go into the checkpoint's config.json."""
+
+    model: ModelConfig = Field(default_factory=ModelConfig)
+    schedule: ScheduleConfig = Field(default_factory=ScheduleConfig)
+    normalizer_mode: Literal["minmax", "meanstd"] = Field("minmax",
+                                                          description="trajectory channels")
+    steps: int = Field(20000, ge=1, description="optimiser steps in all")
+    batch_size: int = Field(32, ge=1, le=65536, description="samples per step and process")
+    lr: float = Field(1e-4, gt=0.0, le=1.0, description="Adam learning rate")
+    weight_decay: float = Field(0.0, ge=0.0, le=1.0, description="Adam L2 penalty")
+    grad_clip: float = Field(1.0, ge=0.0, description="max gradient norm; 0 = off")
+    ema_decay: float = Field(0.995, ge=0.0, lt=1.0,
+                             description="EMA decay, warmed up as min(decay, (1+s)/(10+s))")
+    checkpoint_every: int = Field(1000, ge=1, description="steps between saved states")
+    val_every: int = Field(500, ge=1, description="steps between validation losses")
+    val_batches: int = Field(8, ge=1, description="batches per validation")
+    seed: int = Field(0, ge=0, description="seeds data order, steps k and noise")
+
+
+@dataclass
+class TrainResult:
+    """What a run did. losses: the training loss of every step from 0 (resumed runs included);
+    val_losses: (step, EMA model's validation loss); steps_per_s: this process's rate."""
+
+    checkpoint_dir: str
+    start_step: int
+    step: int
+    losses: List[float] = field(default_factory=list)
+    val_losses: List[Tuple[int, float]] = field(default_factory=list)
+    steps_per_s: float = 0.0
+    device: str = "cpu"
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _check_samples(samples: Dict[str, np.ndarray], cfg: ModelConfig, name: str) -> int:
+    missing = [k for k in KEYS if k not in samples]
+    if missing:
+        raise TrainError("%s samples lack %s (need %s)" % (name, missing, list(KEYS)))
+    n = len(samples["traj"])
+    expected = {"height": (n, cfg.map_channels, cfg.map_size, cfg.map_size), "start": (n, 3),
+                "goal": (n, 4), "traj": (n, cfg.horizon, cfg.channels)}
+    for key, shape in expected.items():
+        if tuple(np.shape(samples[key])) != shape:
+            raise TrainError("%s samples: %s has shape %s, the config expects %s"
+                             % (name, key, tuple(np.shape(samples[key])), shape))
+    if n == 0:
+        raise TrainError("%s samples: none" % name)
+    return n
+
+
+def _tensors(samples: Dict[str, np.ndarray], normalizer: Normalizer) -> Dict[str, torch.Tensor]:
+    return {k: torch.from_numpy(np.ascontiguousarray(v))
+            for k, v in normalizer.normalize_samples(samples).items()}
+
+
+def diffusion_loss(model, schedule: DiffusionSchedule, batch: Dict[str, torch.Tensor],
+                   generator: torch.Generator) -> torch.Tensor:
+    """Eq. 1: MSE between the drawn noise eps and eps_theta(S_k, k | c), k ~ U{0..K-1}."""
+    x0 = batch["traj"]
+    k = torch.randint(0, schedule.num_train_steps, (x0.shape[0],), generator=generator)
+    noise = torch.randn(x0.shape, generator=generator)
+    k, noise = k.to(x0.device), noise.to(x0.device)
+    x_k = schedule.add_noise(x0, noise, k)  # forward process q(S_k | S_0)
+    eps = model(x_k, k, batch["height"], batch["start"], batch["goal"])
+    return F.mse_loss(eps, noise)
+
+
+@torch.no_grad()
+def _ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    for e, p in zip(ema.parameters(), model.parameters()):
+        e.mul_(decay).add_(p.detach(), alpha=1.0 - decay)
+    for e, b in zip(ema.buffers(), model.buffers()):
+        e.copy_(b)
+
+
+@torch.no_grad()
+def validation_loss(model, schedule: DiffusionSchedule, data: Dict[str, torch.Tensor],
+                    batch_size: int, batches: int, seed: int, device) -> float:
+    """Mean Eq.-1 loss over the first ``batches`` batches, with fixed k and noise (seeded)."""
+    gen = torch.Generator().manual_seed(seed)
+    n = len(data["traj"])
+    total, count = 0.0, 0
+    for start in range(0, min(n, batches * batch_size), batch_size):
+        batch = {k: v[start:start + batch_size].to(device) for k, v in data.items()}
+        total += float(diffusion_loss(model, schedule, batch, gen)) * len(batch["traj"])
+        count += len(batch["traj"])
+    return total / count
+
+
+def _save_atomic(obj, path: str) -> None:
+    tmp = path + ".tmp"
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainResult,
+          world: int, wall_s: float) -> str:
+    first = result.losses[:20]
+    last = result.losses[-20:]
+    val = result.val_losses[-1] if result.val_losses else None
+    m = config.model
+    lines = [
+        "# CQTD diffusion model card", "",
+        "Conditional diffusion model eps_theta(S_k, k | c) of CQTD (paper section III, Eqs. 1, 8):",
+        "a ResNet-18-structured height-map encoder and a FiLM-conditioned temporal 1-D U-Net.", "",
+        "## Data",
+        "- training samples: %d; validation samples: %d" % (n_train, n_val),
+        "- trajectory: L = %d states x C = %d channels (%s), local frame"
+        % (m.horizon, m.channels, ", ".join(m.channel_names)),
+        "- height map: %d x %d cells, %d channels (elevation, unknown mask)"
+        % (m.map_size, m.map_size, m.map_channels),
+        "- normalisation: trajectory %s (cos/sin unscaled), elevation mean-std"
+        % config.normalizer_mode, "",
+        "## Model",
+        "- parameters: %d (map encoder %d, U-Net %d)" % counts,
+        "- encoder width %d, map code %d, pose embedding %d, step embedding %d"
+        % (m.encoder_width, m.map_code_dim, m.pose_embed_dim, m.step_embed_dim),
+        "- U-Net widths %s, kernel %d, GroupNorm groups %d" % (m.down_dims, m.kernel_size,
+                                                                m.n_groups),
+        "- schedule: K = %d (%s), sampling: %d DDIM steps, eta %g"
+        % (config.schedule.num_train_steps, config.schedule.beta_schedule,
+           config.schedule.num_inference_steps, config.schedule.eta), "",
+        "## Training run",
+        "- steps: %d (this run from step %d), batch %d per process x %d process(es)"
+        % (result.step, result.start_step, config.batch_size, world),
+        "- Adam lr %g, weight decay %g, grad clip %g, EMA decay %g, seed %d"
+        % (config.lr, config.weight_decay, config.grad_clip, config.ema_decay, config.seed),
+        "- device: %s; this run: %.0f s wall, %.2f steps/s" % (result.device, wall_s,
+                                                              result.steps_per_s), "",
+        "## Results",
+        "- training loss (Eq. 1), mean of the first 20 steps: %s; of the last 20: %s"
+        % (_fmt(first), _fmt(last)),
+        "- validation loss of the EMA model: %s" % (
+            "%.4f at step %d" % (val[1], val[0]) if val else "not measured"),
+        "- planning success: not measured here (run the benchmark).", ""]
+    return "\n".join(lines)
+
+
+def _fmt(values: Sequence[float]) -> str:
+    return "%.4f" % float(np.mean(values)) if len(values) else "n/a"
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def train(config: TrainConfig, train_samples: Dict[str, np.ndarray],
+          val_samples: Optional[Dict[str, np.ndarray]], out_dir: str, resume: bool = True,
+          progress: bool = True, device=None) -> TrainResult:
+    """Train (or resume training) up to ``config.steps`` steps; returns what the run did.
+
+    samples: {"height" (N, 2, W, W), "start" (N, 3), "goal" (N, 4), "traj" (N, L, C)} raw
+    float32 arrays (m, rad; local frame). resume: continue from ``out_dir/train_state.pt`` where
+    it exists (else a fresh start overwrites it). device: None picks cuda if available, else cpu.
+    """
+    import torch.distributed as dist
+
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    own_group = world > 1 and not dist.is_initialized()
+    if own_group:
+        dist.init_process_group(backend="nccl" if torch.cuda.is_available() else "gloo")
+    rank = dist.get_rank() if world > 1 else 0
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    if device is None:
+        if torch.cuda.is_available():
+            device = torch.device("cuda", local_rank) if world > 1 else torch.device("cuda")
+        else:
+            device = torch.device("cpu")
+    device = torch.device(device)
+    try:
+        return _train(config, train_samples, val_samples, out_dir, resume, progress, device,
+                      world, rank)
+    finally:
+        if own_group:
+            dist.destroy_process_group()
+
+
+def _train(config, train_samples, val_samples, out_dir, resume, progress, device, world, rank):
+    import torch.distributed as dist
+    from torch.utils.data.distributed import DistributedSampler
+    from tqdm import tqdm
+
+    n_train = _check_samples(train_samples, config.model, "training")
+    n_val = _check_samples(val_samples, config.model, "validation") if val_samples else 0
+    state_path = os.path.join(out_dir, STATE_FILE)
+    state = None
+    if resume and os.path.isfile(state_path):
+        try:
+            state = torch.load(state_path, map_location="cpu", weights_only=True)
+        except Exception as err:
+            raise TrainError("%s: cannot resume, unreadable (%s); delete it to start afresh"
+                             % (state_path, err)) from err
+        saved = {"model": state["model_config"], "schedule": state["schedule_config"]}
+        now = {"model": config.model.model_dump_json(), "schedule": config.schedule.model_dump_json()}
+        if saved != now:
+            raise TrainError("%s: trained with another model or schedule config; use another "
+                             "out dir, or start afresh without resume" % state_path)
+        normalizer = Normalizer.from_dict(json.loads(state["normalizer"]))
+    else:
+        normalizer = Normalizer.fit(train_samples, config.model.channel_names,
+                                    config.normalizer_mode)
+
+    torch.manual_seed(config.seed)
+    model = TrajectoryDenoiser(config.model)
+    ema = copy.deepcopy(model).requires_grad_(False)
+    model.to(device)
+    ema.to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
+                                 weight_decay=config.weight_decay)
+    schedule = DiffusionSchedule(config.schedule)
+    gen = torch.Generator().manual_seed(config.seed * 1000 + rank)  # k and noise, per rank
+    losses, val_losses, start_step = [], [], 0  # type: List[float], List[Tuple[int, float]], int
+    if state is not None:
+        model.load_state_dict(state["model"])
+        ema.load_state_dict(state["ema"])
+        optimizer.load_state_dict(state["optimizer"])
+        start_step = int(state["step"])
+        losses = list(state["losses"])
+        val_losses = [(int(s), float(v)) for s, v in state["val_losses"]]
+        gen.set_state(state["generator"][rank] if rank < len(state["generator"])
+                      else state["generator"][0])
+        torch.set_rng_state(state["torch_rng"])
+
+    net = model
+    if world > 1:
+        from torch.nn.parallel import DistributedDataParallel
+        net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
+                                      else None)
+    data = _tensors(train_samples, normalizer)
+    val_data = _tensors(val_samples, normalizer) if val_samples else None
+    sampler = DistributedSampler(range(n_train), num_replicas=world, rank=rank, shuffle=True,
+                                 seed=config.seed, drop_last=True)
+    per_epoch = len(sampler) // config.batch_size
+    if per_epoch == 0:
+        raise TrainError("%d training samples are fewer than one batch of %d per process x %d"
+                         % (n_train, config.batch_size, world))
+    counts = parameter_counts(model)
+    cfg_record = CheckpointConfig(model=config.model, schedule=config.schedule,
+                                  training=json.loads(config.model_dump_json(
+                                      exclude={"model", "schedule"})))
+    os.makedirs(out_dir, exist_ok=True)
+    log_path = os.path.join(out_dir, LOG_FILE)
+    if state is None and rank == 0 and os.path.isfile(log_path):
+        os.remove(log_path)  # a fresh start: the old run's log goes with its state
+    result = TrainResult(checkpoint_dir=os.path.join(out_dir, MODEL_DIR), start_step=start_step,
+                         step=start_step, losses=losses, val_losses=val_losses,
+                         device=str(device))
+    t0 = time.monotonic()
+
+    def save(step: int) -> None:
+        result.step = step
+        result.steps_per_s = (step - start_step) / max(time.monotonic() - t0, 1e-9)
+        if rank == 0:
+            _save_atomic({"step": step, "model": model.state_dict(), "ema": ema.state_dict(),
+                          "optimizer": optimizer.state_dict(), "generator": [gen.get_state()],
+                          "torch_rng": torch.get_rng_state(), "losses": list(losses),
+                          "val_losses": [list(v) for v in val_losses],
+                          "model_config": config.model.model_dump_json(),
+                          "schedule_config": config.schedule.model_dump_json(),
+                          "normalizer": json.dumps(normalizer.to_dict())}, state_path)
+            card = _card(config, counts, n_train, n_val, result, world, time.monotonic() - t0)
+            save_checkpoint(result.checkpoint_dir, ema, cfg_record, normalizer, card)
+        if world > 1:
+            dist.barrier()
+
+    epoch_order, epoch_of_order = [], -1  # type: List[int], int
+    bar = tqdm(total=config.steps, initial=start_step, unit="step", desc="train",
+               disable=not progress or rank != 0)
+    model.train()
+    since_val = []  # type: List[float]
+    for step in range(start_step, config.steps):
+        epoch, pos = divmod(step, per_epoch)
+        if epoch != epoch_of_order:  # the same order on a resume: a function of (seed, epoch)
+            sampler.set_epoch(epoch)
+            epoch_order, epoch_of_order = list(sampler), epoch
+        idx = torch.tensor(epoch_order[pos * config.batch_size:(pos + 1) * config.batch_size])
+        batch = {k: v[idx].to(device, non_blocking=True) for k, v in data.items()}
+        loss = diffusion_loss(net, schedule, batch, gen)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if config.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        optimizer.step()
+        _ema_update(ema, model, min(config.ema_decay, (1.0 + step) / (10.0 + step)))
+        value = float(loss.detach())
+        if not math.isfinite(value):
+            raise TrainError("training loss is %s at step %d; lower lr?" % (value, step))
+        losses.append(value)
+        since_val.append(value)
+        bar.update(1)
+        if step % 10 == 0:
+            bar.set_postfix(loss="%.4f" % value)
+        done = step + 1
+        if val_data is not None and (done % config.val_every == 0 or done == config.steps):
+            v = validation_loss(ema, schedule, val_data, config.batch_size, config.val_batches,
+                                config.seed + 7919, device)
+            val_losses.append((done, v))
+            if rank == 0:
+                with open(log_path, "a") as f:
+                    f.write(json.dumps({"step": done, "train_loss": float(np.mean(since_val)),
+                                        "val_loss": v}) + "\n")
+            since_val = []
+        if done % config.checkpoint_every == 0 and done != config.steps:
+            save(done)
+    bar.close()
+    save(max(config.steps, start_step))
+    return result
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def samples_from_dataset(arrays: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
+    """The training layout {"height", "start", "goal", "traj"} from ``load_shards``' arrays
+    ("height_map", "trajectory", "goal_local", "goal_has_yaw"; see cqtd.learning.dataset).
+
+    Everything is in the task frame (origin at the start payload centre, x along its yaw), so
+    the start is (0, 0, 0) and the goal (x, y, psi or 0, has_yaw). Arrays already in the
+    training layout pass through.
+    """
+    if all(k in arrays for k in KEYS):
+        return {k: arrays[k] for k in KEYS}
+    missing = [k for k in ("height_map", "trajectory", "goal_local", "goal_has_yaw")
+               if k not in arrays]
+    if missing:
+        raise TrainError("dataset arrays lack %s" % missing)
+    n = len(arrays["trajectory"])
+    has_yaw = np.asarray(arrays["goal_has_yaw"], dtype=np.float32).reshape(n, 1)
+    return {"height": np.asarray(arrays["height_map"], dtype=np.float32),
+            "start": np.zeros((n, 3), dtype=np.float32),
+            "goal": np.concatenate([np.asarray(arrays["goal_local"], np.float32), has_yaw], 1),
+            "traj": np.asarray(arrays["trajectory"], dtype=np.float32)}
+
+
+def _load_split(data_dir: str, split: str) -> Dict[str, np.ndarray]:
+    """Samples of one split ("train" or "validation") of a dataset folder, training layout."""
+    try:
+        from cqtd.learning.dataset import DatasetError, load_shards
+    except ImportError as err:
+        raise TrainError("cqtd.learning.dataset.load_shards is not available (%s); it reads "
+                         "the dataset shards" % err) from err
+    try:
+        arrays = load_shards(data_dir, split)
+    except DatasetError as err:
+        raise TrainError(str(err)) from err
+    return samples_from_dataset(arrays)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """``--data DIR --out DIR [--steps N] [--batch B] [--resume] [--config JSON] [--device D]``."""
+    p = argparse.ArgumentParser(prog="cqtd-train", description="Train the CQTD diffusion model.")
+    p.add_argument("--data", required=True, help="dataset folder (shards, train and val splits)")
+    p.add_argument("--out", required=True, help="run folder; the model goes to OUT/model")
+    p.add_argument("--steps", type=int, help="total optimiser steps (default: the config's)")
+    p.add_argument("--batch", type=int, help="batch size per process (default: the config's)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/train_state.pt")
+    p.add_argument("--config", help="TrainConfig as JSON (default: the built-in defaults)")
+    p.add_argument("--device", help="cpu, cuda, cuda:1, ... (default: cuda if available)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    try:
+        base = {}
+        if args.config:
+            with open(args.config) as f:
+                base = json.load(f)
+        if args.steps is not None:
+            base["steps"] = args.steps
+        if args.batch is not None:
+            base["batch_size"] = args.batch
+        train_samples = _load_split(args.data, "train")
+        val_samples = _load_split(args.data, "validation")
+        if len(val_samples["traj"]) == 0:
+            val_samples = None  # no validation maps: no validation loss
+        model = dict(base.get("model", {}))
+        traj_shape, map_shape = np.shape(train_samples["traj"]), np.shape(train_samples["height"])
+        model.setdefault("horizon", int(traj_shape[1]))
+        model.setdefault("map_size", int(map_shape[-1]))
+        model.setdefault("map_channels", int(map_shape[1]))
+        base["model"] = model
+        config = TrainConfig.model_validate(base)
+        if not args.resume and os.path.isfile(os.path.join(args.out, STATE_FILE)):
+            raise TrainError("%s holds a training state; pass --resume or choose another --out"
+                             % args.out)
+        result = train(config, train_samples, val_samples, args.out, resume=args.resume,
+                       progress=not args.no_progress, device=args.device)
+    except (TrainError, ValidationError, OSError, ValueError) as err:
+        print("cqtd-train: error: %s" % " ".join(str(err).split()), file=sys.stderr)
+        return 2
+    print(result.checkpoint_dir)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,268 @@
+"""Training, resuming and the checkpoint folder (cqtd.learning.train, cqtd.learning.checkpoint)."""
+
+import json
+import os
+import shutil
+import sys
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from cqtd.learning import train as train_module  # noqa: E402
+from cqtd.learning.checkpoint import (CheckpointError, load_checkpoint,  # noqa: E402
+                                      read_config)
+from cqtd.learning.model import ModelConfig  # noqa: E402
+from cqtd.learning.schedule import (Inpainting, conditional_sample,  # noqa: E402
+                                    start_goal_pins)
+from cqtd.learning.train import TrainConfig, TrainError, train  # noqa: E402
+
+L, W = 16, 16
+TINY = ModelConfig(horizon=L, map_size=W, encoder_width=4, map_code_dim=16, pose_embed_dim=16,
+                   step_embed_dim=16, down_dims=[16, 32], n_groups=4)
+
+
+def config(**kw):
+    base = dict(model=TINY, steps=200, batch_size=16, lr=2e-3, checkpoint_every=100,
+                val_every=100, val_batches=2, ema_decay=0.99)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def straight_lines(n, seed=0):
+    """Straight payload paths from (0, 0) to a random goal on random flat-ish maps; the robots
+    side by side (headings psi + pi/2)."""
+    rng = np.random.default_rng(seed)
+    goal_xy = rng.uniform(-3.0, 3.0, size=(n, 2))
+    psi = np.arctan2(goal_xy[:, 1], goal_xy[:, 0])
+    s = np.linspace(0.0, 1.0, L)[None, :, None]
+    traj = np.zeros((n, L, 8), np.float32)
+    traj[:, :, :2] = s * goal_xy[:, None, :]
+    for c, ang in ((2, psi), (4, psi + np.pi / 2), (6, psi + np.pi / 2)):
+        traj[:, :, c] = np.cos(ang)[:, None]
+        traj[:, :, c + 1] = np.sin(ang)[:, None]
+    height = np.zeros((n, 2, W, W), np.float32)
+    height[:, 0] = rng.normal(0.0, 0.1, (n, W, W))
+    start = np.stack([np.zeros(n), np.zeros(n), psi], 1).astype(np.float32)
+    goal = np.stack([goal_xy[:, 0], goal_xy[:, 1], psi, np.ones(n)], 1).astype(np.float32)
+    return {"height": height, "start": start, "goal": goal, "traj": traj}
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny models run fastest (and alike on every machine) on one thread."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One 200-step run on 256 straight lines: (result, out_dir)."""
+    torch.set_num_threads(1)
+    out = str(tmp_path_factory.mktemp("run"))
+    result = train(config(), straight_lines(256), straight_lines(32, seed=1), out,
+                   progress=False, device="cpu")
+    return result, out
+
+
+def test_training_lowers_the_loss(trained):
+    result, out = trained
+    assert result.start_step == 0 and result.step == 200 and len(result.losses) == 200
+    first, last = np.mean(result.losses[:20]), np.mean(result.losses[-20:])
+    assert last < 0.7 * first, (first, last)
+    assert [s for s, _ in result.val_losses] == [100, 200]
+    assert result.val_losses[-1][1] < first
+    with open(os.path.join(out, "train_log.jsonl")) as f:
+        assert [json.loads(line)["step"] for line in f] == [100, 200]
+
+
+def test_checkpoint_folder_loads_and_samples(trained):
+    result, _ = trained
+    ckpt = load_checkpoint(result.checkpoint_dir)
+    assert sorted(os.listdir(result.checkpoint_dir)) == ["card.md", "config.json", "model.pt",
+                                                         "normalizer.json"]
+    assert ckpt.config.model == TINY and not ckpt.model.training
+    assert "training samples: 256" in ckpt.card and "last 20" in ckpt.card
+    data = straight_lines(2, seed=5)
+    cond = {k: torch.from_numpy(v) for k, v in ckpt.normalizer.normalize_condition(
+        data["height"], data["start"], data["goal"]).items()}
+    mask, values = start_goal_pins(data["start"], data["goal"], L, TINY.channel_names)
+    pins = Inpainting(torch.from_numpy(mask),
+                      torch.from_numpy(ckpt.normalizer.normalize_traj(values)))
+    out = conditional_sample(ckpt.model, cond, (2, L, 8), ckpt.schedule,
+                             generator=torch.Generator().manual_seed(0), inpaint=pins)
+    traj = ckpt.normalizer.unnormalize_traj(out.numpy())
+    assert np.allclose(traj[:, 0, :2], data["start"][:, :2], atol=1e-5)
+    assert np.allclose(traj[:, -1, :2], data["goal"][:, :2], atol=1e-5)
+
+
+def test_ema_differs_from_the_raw_weights(trained):
+    result, out = trained
+    state = torch.load(os.path.join(out, "train_state.pt"), weights_only=True)
+    assert state["step"] == 200
+    shipped = torch.load(os.path.join(result.checkpoint_dir, "model.pt"), weights_only=True)
+    assert shipped.keys() == state["model"].keys()
+    for key in shipped:
+        assert torch.equal(shipped[key], state["ema"][key])
+    diff = max((shipped[k] - state["model"][k]).abs().max().item() for k in shipped)
+    assert diff > 1e-4
+
+
+def test_resume_continues_the_step_count_and_matches_one_run(tmp_path):
+    data = straight_lines(64)
+    short = dict(batch_size=8, checkpoint_every=10, val_every=1000)
+    first = train(config(steps=20, **short), data, None, str(tmp_path / "a"), progress=False)
+    assert first.step == 20
+    resumed = train(config(steps=30, **short), data, None, str(tmp_path / "a"), progress=False)
+    assert resumed.start_step == 20 and resumed.step == 30 and len(resumed.losses) == 30
+    assert resumed.losses[:20] == first.losses
+    straight = train(config(steps=30, **short), data, None, str(tmp_path / "b"), progress=False)
+    assert np.allclose(resumed.losses, straight.losses, rtol=1e-4)
+    a = torch.load(str(tmp_path / "a" / "model" / "model.pt"), weights_only=True)
+    b = torch.load(str(tmp_path / "b" / "model" / "model.pt"), weights_only=True)
+    assert all(torch.allclose(a[k], b[k], atol=1e-5) for k in a)
+    # resume=False starts afresh
+    fresh = train(config(steps=5, **short), data, None, str(tmp_path / "a"), resume=False,
+                  progress=False)
+    assert fresh.start_step == 0 and len(fresh.losses) == 5
+
+
+def test_resume_refuses_another_architecture(tmp_path):
+    data = straight_lines(32)
+    train(config(steps=2, batch_size=8), data, None, str(tmp_path), progress=False)
+    other = TINY.model_copy(update={"down_dims": [16, 16]})
+    with pytest.raises(TrainError, match="another model or schedule"):
+        train(config(steps=4, batch_size=8, model=other), data, None, str(tmp_path),
+              progress=False)
+
+
+def test_bad_training_data_is_a_clear_error(tmp_path):
+    data = straight_lines(8)
+    bad = dict(data, traj=data["traj"][:, :10])
+    with pytest.raises(TrainError, match="traj has shape"):
+        train(config(steps=1), bad, None, str(tmp_path), progress=False)
+    with pytest.raises(TrainError, match="fewer than one batch"):
+        train(config(steps=1, batch_size=16), data, None, str(tmp_path), progress=False)
+
+
+# ----------------------------------------------------------------------------- loading errors
+
+
+@pytest.fixture
+def folder(trained, tmp_path):
+    """A copy of the trained checkpoint folder to break."""
+    dst = str(tmp_path / "ckpt")
+    shutil.copytree(trained[0].checkpoint_dir, dst)
+    return dst
+
+
+def edit_config(folder, fn):
+    path = os.path.join(folder, "config.json")
+    with open(path) as f:
+        data = json.load(f)
+    fn(data)
+    with open(path, "w") as f:
+        json.dump(data, f)
+
+
+def test_missing_folder(tmp_path):
+    with pytest.raises(CheckpointError, match="no such checkpoint folder"):
+        load_checkpoint(str(tmp_path / "nowhere"))
+
+
+@pytest.mark.parametrize("name", ["model.pt", "normalizer.json", "config.json"])
+def test_each_missing_file_is_named(folder, name):
+    os.remove(os.path.join(folder, name))
+    with pytest.raises(CheckpointError, match=name.replace(".", r"\.") + ": missing"):
+        load_checkpoint(folder)
+
+
+def test_card_is_optional(folder):
+    os.remove(os.path.join(folder, "card.md"))
+    assert load_checkpoint(folder).card == ""
+
+
+def test_corrupt_weights(folder):
+    path = os.path.join(folder, "model.pt")
+    with open(path, "r+b") as f:
+        f.truncate(os.path.getsize(path) // 2)
+    with pytest.raises(CheckpointError, match=r"model\.pt: corrupt"):
+        load_checkpoint(folder)
+    with open(path, "wb") as f:
+        f.write(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match=r"model\.pt: corrupt"):
+        load_checkpoint(folder)
+
+
+def test_weights_that_do_not_fit_the_config(folder):
+    edit_config(folder, lambda d: d["model"].update(down_dims=[16, 16]))
+    with pytest.raises(CheckpointError, match=r"model\.pt does not match .*config\.json.*size"):
+        load_checkpoint(folder)
+
+
+def test_unknown_format_and_invalid_config(folder):
+    edit_config(folder, lambda d: d.update(format="cqtd-diffusion/9"))
+    with pytest.raises(CheckpointError, match="unknown format version 'cqtd-diffusion/9'"):
+        load_checkpoint(folder)
+    edit_config(folder, lambda d: d.update(format="cqtd-diffusion/1"))
+    edit_config(folder, lambda d: d["model"].update(horizon=15))
+    with pytest.raises(CheckpointError, match=r"config\.json: invalid config.*horizon"):
+        load_checkpoint(folder)
+    with open(os.path.join(folder, "config.json"), "w") as f:
+        f.write("{not json")
+    with pytest.raises(CheckpointError, match="not readable JSON"):
+        read_config(folder)
+
+
+def test_normalizer_channels_must_match(folder):
+    edit_config(folder, lambda d: d["model"].update(
+        channel_names=["x", "y", "c", "s", "c1", "s1", "c2", "s2"]))
+    with pytest.raises(CheckpointError, match=r"normalizer\.json: channels"):
+        load_checkpoint(folder)
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def test_cli_trains_and_refuses_to_overwrite(tmp_path, monkeypatch, capsys):
+    splits = {"train": straight_lines(32), "validation": straight_lines(8, seed=1)}
+    monkeypatch.setattr(train_module, "_load_split", lambda d, split: splits[split])
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(json.dumps({"model": json.loads(TINY.model_dump_json()), "val_every": 2}))
+    out = str(tmp_path / "run")
+    args = ["--data", str(tmp_path), "--out", out, "--steps", "3", "--batch", "8",
+            "--config", str(cfg), "--no-progress"]
+    assert train_module.main(args) == 0
+    assert load_checkpoint(os.path.join(out, "model")).config.training["steps"] == 3
+    assert train_module.main(args) == 2
+    assert "pass --resume" in capsys.readouterr().err
+    assert train_module.main(args[:5] + ["5"] + args[6:] + ["--resume"]) == 0
+    assert torch.load(os.path.join(out, "train_state.pt"), weights_only=True)["step"] == 5
+
+
+def test_cli_without_the_dataset_module(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "cqtd.learning.dataset", None)  # import now fails
+    assert train_module.main(["--data", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "load_shards is not available" in capsys.readouterr().err
+
+
+def test_dataset_arrays_become_training_samples():
+    n = 3
+    arrays = {"height_map": np.zeros((n, 2, W, W), np.float32),
+              "trajectory": np.ones((n, L, 8), np.float32),
+              "goal_local": np.array([[2.0, 1.0, 0.5], [3.0, 0.0, 0.0], [1.0, 1.0, 0.0]],
+                                     np.float32),
+              "goal_has_yaw": np.array([True, False, True]),
+              "start": np.full((n, 3), 7.0), "map_seed": np.arange(n)}
+    s = train_module.samples_from_dataset(arrays)
+    assert sorted(s) == ["goal", "height", "start", "traj"]
+    assert np.array_equal(s["start"], np.zeros((n, 3)))  # task frame: the start is the origin
+    assert s["goal"].tolist()[1] == [3.0, 0.0, 0.0, 0.0] and s["goal"][0, 3] == 1.0
+    assert s["traj"].dtype == np.float32 and s["traj"].shape == (n, L, 8)
+    with pytest.raises(TrainError, match="goal_local"):
+        train_module.samples_from_dataset({"height_map": arrays["height_map"],
+                                           "trajectory": arrays["trajectory"],
+                                           "goal_has_yaw": arrays["goal_has_yaw"]})
