@@ -83,7 +83,9 @@ def test_team_teleop_drives_both_robots_rigidly(ros_master):
         op.enable = True
         for c in cmds:   # side-by-side facing the normal: forward along the normal is forward
             wait_for(lambda: close_to(c.last, (0.2, 0.0, 0.0)), 3.0, "forward for both")
-        assert all(e.last.data for e in enables)
+        # the heartbeats travel on their own topics: await them rather than assume their order
+        wait_for(lambda: all(e.last is not None and e.last.data for e in enables), 3.0,
+                 "both robots' enable heartbeats")
         # turning about the centre: robot 1 backs up, robot 2 walks forward, both turn
         op.twist = (0.0, 0.0, 0.2)
         wait_for(lambda: close_to(cmds[0].last, (-0.12, 0.0, 0.2)), 2.0, "robot 1 turning")
@@ -92,13 +94,14 @@ def test_team_teleop_drives_both_robots_rigidly(ros_master):
         op.twist = (0.5, 0.0, 0.5)
         k = 0.5 / (0.5 + 0.5 * 0.6)
         wait_for(lambda: close_to(cmds[1].last, (0.5, 0.0, 0.5 * k)), 2.0, "scaled for robot 2")
-        assert close_to(cmds[0].last, (k * (0.5 - 0.3), 0.0, 0.5 * k), 1e-6)
+        wait_for(lambda: close_to(cmds[0].last, (k * (0.5 - 0.3), 0.0, 0.5 * k), 1e-6), 2.0,
+                 "the same factor for robot 1")
 
         # the operator's heartbeat stops: zero and release, then silence
         op.enable = None
         for c, e in zip(cmds, enables):
             wait_for(lambda: e.last is not None and not e.last.data, 2.0, "deadman released")
-            assert twist_tuple(c.last) == ZERO
+            wait_for(lambda: twist_tuple(c.last) == ZERO, 1.0, "zero with the release")
         t1 = time.monotonic()
         wait_for(lambda: time.monotonic() - t1 > 0.4, 1.0, "0.4 s")
         assert len(cmds[0].since(t1 + 0.1)) == 0
