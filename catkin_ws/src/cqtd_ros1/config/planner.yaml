@@ -12,9 +12,9 @@ goal_yaw_tolerance_deg: 15.0  # deg: and its yaw this close, when the goal has o
 
 # The shared progress clock: full speed while both robots lag less than lag_ok, held at lag_stop.
 progress:
-  lag_ok: 0.05            # m; default 0.05, range (0, 2]
-  lag_stop: 0.20          # m; default 0.20, range (0, 5], > lag_ok
-  goal_tolerance: 0.15    # m: each robot this close to its last planned pose ends the plan; default 0.15
+  lag_ok: 0.04            # m; default 0.04, range (0, 2]
+  lag_stop: 0.12          # m; default 0.12, range (0, 5], > lag_ok; below safety's tracking_error_slow
+  goal_tolerance: 0.08    # m: each robot this close to its last planned pose ends the plan; default 0.08
   max_step: 0.2           # s: longest time step integrated at once (after a stall); default 0.2
 
 robots: [go1_a, go1_b]    # robot 1, robot 2 namespaces; default [go1_a, go1_b]

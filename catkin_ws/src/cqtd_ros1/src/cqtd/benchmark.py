@@ -1,20 +1,29 @@
 """The planner benchmark (SPEC section 6): the same generated tasks for every planner, one
-budget, planners interleaved task by task, every plan judged by the independent checker.
+budget, planners interleaved task by task, every plan judged by the independent checker and,
+when valid, executed closed-loop on the simulated team (``cqtd.execution``).
 
 A task counts as *feasible* when some planner in the run, or a feasibility re-run of
 ``astar`` with a much larger budget, produced a plan the checker accepts. A task that the
 re-run searched exhaustively without a path is *infeasible on the lattice* (no path exists at
 the lattice's resolution -- not a proof for the continuous problem); one whose re-run ran out
-of time stays *unknown*. Success rates are reported over all tasks and over feasible ones.
+of time stays *unknown*. Success rates are reported over all tasks and over feasible ones;
+path length and planning time ratios against ``astar`` over the tasks both solved.
+
+With ``workers`` > 1 the maps are shared out to a pool of processes; each builds its own
+planners (from names or factories), runs its maps' tasks with the planners interleaved, and
+the rows are put back in (map seed, task, planner) order, so the output is the same as with
+one worker apart from the measured times.
 """
 
 import csv
+import importlib.util
 import json
+import math
 import os
 import platform
 import statistics
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional
+from typing import TYPE_CHECKING, Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 from cqtd.calibration import TeamGeometry
 from cqtd.checking.checker import check_plan
@@ -23,9 +32,16 @@ from cqtd.planning.base import Planner
 from cqtd.terrain.elevation_map import ElevationMap
 from cqtd.terrain.generator import TerrainConfig, generate_tasks
 
+if TYPE_CHECKING:  # the execution stack (estimation, filterpy) loads only when it runs
+    from cqtd.execution import ExecutionConfig
+
 #: Terrain seeds from here up are the held-out test split: benchmarks draw from them, dataset
 #: generation refuses them.
 TEST_FIRST_SEED = 1_000_000
+
+#: A planner as run_benchmark takes it: a registry name, a factory(geometry) -> Planner (a
+#: planner class will do), or a built planner (one worker only).
+PlannerSpec = Union[str, Callable[[TeamGeometry], Planner], Planner]
 
 
 @dataclass
@@ -43,12 +59,17 @@ class Row:
     duration_s: float
     message: str = ""
     feasible: str = ""       # "yes", "no (lattice exhausted)", "unknown"
+    executed: Optional[bool] = None   # the valid plan's closed-loop run succeeded (None: not run)
+    execution_message: str = ""       # why the run failed ("" on success or when not run)
+    info: str = "{}"         # the PlanResult's info, compact JSON
 
 
 @dataclass
 class BenchmarkResult:
     rows: List[Row] = field(default_factory=list)
     machine: str = ""
+    workers: int = 1
+    executed: bool = False   # the valid plans were run closed-loop
 
 
 def machine_description() -> str:
@@ -64,34 +85,143 @@ def machine_description() -> str:
     return "%s, %d cores, Python %s" % (cpu, os.cpu_count() or 0, platform.python_version())
 
 
-def run_benchmark(planners: List[Planner], geom: TeamGeometry, first_seed: int, n_maps: int,
-                  tasks_per_map: int, time_budget_s: float, feasibility_budget_s: float,
-                  reference: Optional[Planner] = None, config: Optional[TerrainConfig] = None,
-                  progress=None) -> BenchmarkResult:
-    """Generate ``n_maps`` x ``tasks_per_map`` tasks from ``first_seed`` and run every planner
-    on each, interleaved. ``reference`` (an ``astar``) settles the feasibility of tasks no
-    planner solved, with ``feasibility_budget_s``."""
-    result = BenchmarkResult(machine=machine_description())
-    for seed in range(first_seed, first_seed + n_maps):
-        emap, tasks = generate_tasks(seed, config, tasks_per_map, geometry=geom)
+def execution_seed(map_seed: int, task_index: int) -> int:
+    """The closed-loop run's seed for a task (the same for every planner: common noise)."""
+    return int(map_seed) * 1009 + int(task_index)
+
+
+def _build(spec: PlannerSpec, geom: TeamGeometry) -> Planner:
+    if isinstance(spec, str):
+        from cqtd.planning.registry import make_planner   # lazy: planners may import us
+
+        return make_planner(spec, geom)
+    if isinstance(spec, type) or not isinstance(spec, Planner):
+        return spec(geom)  # type: ignore[operator,call-arg]
+    return spec
+
+
+@dataclass
+class _Setup:
+    """What a worker needs to run maps (picklable)."""
+
+    planners: Sequence[PlannerSpec]
+    reference: Optional[PlannerSpec]
+    geom: TeamGeometry
+    tasks_per_map: int
+    time_budget_s: float
+    feasibility_budget_s: float
+    config: Optional[TerrainConfig]
+    execute: bool
+    execution: Optional["ExecutionConfig"]
+
+
+class _Runner:
+    """Built planners plus the setup: runs one map's tasks."""
+
+    def __init__(self, setup: _Setup):
+        self.setup = setup
+        self.planners = [_build(p, setup.geom) for p in setup.planners]
+        self.reference = (None if setup.reference is None
+                          else _build(setup.reference, setup.geom))
+
+    def run_map(self, seed: int, progress=None) -> List[Row]:
+        s = self.setup
+        emap, tasks = generate_tasks(seed, s.config, s.tasks_per_map, geometry=s.geom)
+        out: List[Row] = []
         for task in tasks:
-            rows = [_run_one(p, emap, geom, task, time_budget_s, seed) for p in planners]
+            rows = [_run_one(p, emap, s.geom, task, s.time_budget_s, seed,
+                             s.execution if s.execute else None) for p in self.planners]
             if any(r.success for r in rows):
                 verdict = "yes"
-            elif reference is None:
+            elif self.reference is None:
                 verdict = "unknown"
             else:
-                verdict = _feasibility(reference, emap, geom, task, feasibility_budget_s)
+                verdict = _feasibility(self.reference, emap, s.geom, task,
+                                       s.feasibility_budget_s)
             for r in rows:
                 r.feasible = verdict
-            result.rows.extend(rows)
+            out.extend(rows)
             if progress is not None:
                 progress.update(1)
+        return out
+
+
+#: The pool worker's runner (one per worker process, built by ``_init_worker``).
+_WORKER: Dict[str, _Runner] = {}
+
+
+def _init_worker(setup: _Setup) -> None:
+    if importlib.util.find_spec("torch") is not None:
+        import torch
+
+        torch.set_num_threads(1)
+    _WORKER["runner"] = _Runner(setup)
+
+
+def _map_job(seed: int) -> Tuple[int, List[Row]]:
+    return seed, _WORKER["runner"].run_map(seed)
+
+
+def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_seed: int,
+                  n_maps: int, tasks_per_map: int, time_budget_s: float,
+                  feasibility_budget_s: float, reference: Optional[PlannerSpec] = None,
+                  config: Optional[TerrainConfig] = None, progress=None, execute: bool = True,
+                  execution: Optional["ExecutionConfig"] = None, workers: int = 1
+                  ) -> BenchmarkResult:
+    """Generate ``n_maps`` x ``tasks_per_map`` tasks from ``first_seed`` and run every planner
+    on each, interleaved. ``reference`` (an ``astar``) settles the feasibility of tasks no
+    planner solved, with ``feasibility_budget_s``. ``execute``: run every valid plan
+    closed-loop (``execution`` settings; the seed from ``execution_seed``). ``workers`` > 1:
+    a pool of processes, one map at a time each; planners must then be names or picklable
+    factories. ``progress`` (a tqdm-like ``update(n)``) counts tasks.
+
+    Raises:
+        UnknownPlannerError: a planner name the registry does not know.
+        ValueError: ``workers`` < 1, or built planners with ``workers`` > 1.
+    """
+    if workers < 1:
+        raise ValueError("workers must be >= 1, got %d" % workers)
+    from cqtd.planning.registry import make_planner, planner_names
+
+    specs = list(planners) + ([reference] if reference is not None else [])
+    for spec in specs:
+        if isinstance(spec, str) and spec not in planner_names():
+            make_planner(spec, geom)          # raises UnknownPlannerError naming the choices
+    if execute and execution is None:
+        from cqtd.execution import ExecutionConfig
+
+        execution = ExecutionConfig()
+    setup = _Setup(list(planners), reference, geom, tasks_per_map, time_budget_s,
+                   feasibility_budget_s, config, execute, execution)
+    seeds = list(range(first_seed, first_seed + n_maps))
+    result = BenchmarkResult(machine=machine_description(), workers=min(workers, max(n_maps, 1)),
+                             executed=execute)
+    if result.workers <= 1:
+        runner = _Runner(setup)
+        for seed in seeds:
+            result.rows.extend(runner.run_map(seed, progress))
+        return result
+    for spec in specs:
+        if not isinstance(spec, (str, type)) and isinstance(spec, Planner):
+            raise ValueError("workers > 1 needs planner names or factories, not the built "
+                             "planner %r" % getattr(spec, "name", spec))
+    import multiprocessing
+
+    by_seed: Dict[int, List[Row]] = {}
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(processes=result.workers, initializer=_init_worker,
+                  initargs=(setup,)) as pool:
+        for seed, rows in pool.imap_unordered(_map_job, seeds, chunksize=1):
+            by_seed[seed] = rows
+            if progress is not None:
+                progress.update(len(rows) // max(len(setup.planners), 1))
+    for seed in seeds:
+        result.rows.extend(by_seed[seed])
     return result
 
 
 def _run_one(planner: Planner, emap: ElevationMap, geom: TeamGeometry, task: Task,
-             budget: float, seed: int) -> Row:
+             budget: float, seed: int, execution: Optional["ExecutionConfig"]) -> Row:
     # A fresh map object per task: planners that precompute per map (astar's C-space) pay
     # for it in every task's planning time, as when a task arrives with a new map.
     emap = ElevationMap(emap.elevation, emap.resolution, emap.origin)
@@ -99,9 +229,19 @@ def _run_one(planner: Planner, emap: ElevationMap, geom: TeamGeometry, task: Tas
     check = check_plan(emap, geom, task, res.plan) if res.plan is not None else None
     ok = bool(res.success and check is not None and check.valid)
     msg = res.message or ("" if check is None or check.valid else "; ".join(check.reasons))
-    return Row(seed, task.index, task.scenario, planner.name, ok, res.success,
-               res.planning_time_s, check.path_length_m if check else float("nan"),
-               check.duration_s if check else float("nan"), msg)
+    executed, exec_msg = None, ""
+    if ok and execution is not None:
+        from cqtd.execution import execute_plan
+
+        run = execute_plan(emap, geom, task, res.plan, execution_seed(seed, task.index),
+                           execution)
+        executed, exec_msg = run.success, run.message
+    return Row(map_seed=seed, task=task.index, scenario=task.scenario, planner=planner.name,
+               success=ok, planner_claimed=res.success, planning_time_s=res.planning_time_s,
+               path_length_m=check.path_length_m if check else float("nan"),
+               duration_s=check.duration_s if check else float("nan"), message=msg,
+               executed=executed, execution_message=exec_msg,
+               info=json.dumps(res.info, sort_keys=True, separators=(",", ":"), default=str))
 
 
 def _feasibility(reference: Planner, emap, geom, task, budget: float) -> str:
@@ -114,16 +254,50 @@ def _feasibility(reference: Planner, emap, geom, task, budget: float) -> str:
     return "unknown"
 
 
+def _fallback(row: Row) -> bool:
+    try:
+        info = json.loads(row.info)
+    except ValueError:
+        return False
+    return isinstance(info, dict) and bool(info.get("fallback"))
+
+
+def _ratios(rows: List[Row], astar: Dict[Tuple[int, int], Row]) -> Dict[str, float]:
+    """Path and time ratios of ``rows`` (one planner) against astar on the tasks both solved."""
+    both = [(r, astar[(r.map_seed, r.task)]) for r in rows
+            if r.success and (r.map_seed, r.task) in astar]
+    both = [(r, a) for r, a in both if a.success and a.path_length_m > 0]
+    nan = float("nan")
+    if not both:
+        return {"both_solved_with_astar": 0, "path_ratio_vs_astar": nan,
+                "path_ratio_of_means_vs_astar": nan, "time_ratio_vs_astar": nan}
+    a_times = statistics.median(a.planning_time_s for _, a in both)
+    return {
+        "both_solved_with_astar": len(both),
+        "path_ratio_vs_astar": statistics.mean(r.path_length_m / a.path_length_m
+                                               for r, a in both),
+        "path_ratio_of_means_vs_astar": (statistics.mean(r.path_length_m for r, _ in both)
+                                         / statistics.mean(a.path_length_m for _, a in both)),
+        "time_ratio_vs_astar": (statistics.median(r.planning_time_s for r, _ in both) / a_times
+                                if a_times > 0 else nan),
+    }
+
+
 def summarise(result: BenchmarkResult, time_budget_s: float) -> Dict[str, Dict[str, float]]:
     """Per planner: tasks, feasible, successes, success rates, planning time median/mean
-    and path length mean over successes."""
+    and path length mean over successes, execution success rates (over solved and over all
+    tasks; NaN when the run did not execute plans), fallbacks used, and -- when ``astar`` is
+    in the run -- path and time ratios against it on the tasks both solved (NaN otherwise)."""
     out: Dict[str, Dict[str, float]] = {}
+    astar = {(r.map_seed, r.task): r for r in result.rows if r.planner == "astar"}
     for name in sorted({r.planner for r in result.rows}):
         rows = [r for r in result.rows if r.planner == name]
         ok = [r for r in rows if r.success]
         feasible = [r for r in rows if r.feasible == "yes"]
         times = [r.planning_time_s for r in ok]
-        out[name] = {
+        executed = len([r for r in ok if r.executed])
+        nan = float("nan")
+        s: Dict[str, Any] = {
             "tasks": len(rows), "feasible": len(feasible), "solved": len(ok),
             "success_rate": len(ok) / len(rows) if rows else float("nan"),
             "success_rate_feasible": (len([r for r in feasible if r.success]) / len(feasible)
@@ -136,36 +310,71 @@ def summarise(result: BenchmarkResult, time_budget_s: float) -> Dict[str, Dict[s
                            else float("nan")),
             "path_length_mean_m": (statistics.mean(r.path_length_m for r in ok) if ok
                                    else float("nan")),
+            "executed": executed,
+            "execution_success_rate": executed / len(ok) if result.executed and ok else nan,
+            "execution_success_rate_all": executed / len(rows) if result.executed and rows
+            else nan,
+            "fallback_count": len([r for r in ok if _fallback(r)]),
             "budget_s": time_budget_s,
         }
+        s.update(_ratios(rows, astar) if astar else _ratios([], {}))
+        out[name] = s
     return out
+
+
+def _num(v: float, fmt: str) -> str:
+    return fmt % v if isinstance(v, (int, float)) and math.isfinite(v) else "-"
 
 
 def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict[str, float]],
                   command: str) -> None:
-    """``per_task.csv``, ``summary.json``, ``table.md`` and ``planning_time.png``."""
+    """``per_task.csv``, ``summary.json``, ``table.md``, ``planning_time.png`` and
+    ``success_by_scenario.png``."""
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "per_task.csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["map_seed", "task", "scenario", "planner", "success", "planner_claimed",
-                    "planning_time_s", "path_length_m", "duration_s", "feasible", "message"])
+                    "planning_time_s", "path_length_m", "duration_s", "feasible", "executed",
+                    "message", "execution_message", "info"])
         for r in result.rows:
             w.writerow([r.map_seed, r.task, r.scenario, r.planner, int(r.success),
                         int(r.planner_claimed), "%.4f" % r.planning_time_s,
-                        "%.3f" % r.path_length_m, "%.2f" % r.duration_s, r.feasible, r.message])
+                        "%.3f" % r.path_length_m, "%.2f" % r.duration_s, r.feasible,
+                        "" if r.executed is None else int(r.executed), r.message,
+                        r.execution_message, r.info])
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
-        json.dump({"machine": result.machine, "command": command, "planners": summary}, f,
+        json.dump({"machine": result.machine, "workers": result.workers,
+                   "executed": result.executed, "command": command, "planners": summary}, f,
                   indent=2)
+    workers = ("" if result.workers <= 1 else
+               "  \nWorkers: %d processes (planning times measured with that many running)"
+               % result.workers)
     lines = ["# Planner benchmark", "", "Command: `%s`  " % command,
-             "Machine: %s" % result.machine, "",
-             "| planner | tasks | feasible | success | success (feasible) | time median (s) "
-             "| time mean (s) | time p90 (s) | path length mean (m) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "Machine: %s%s" % (result.machine, workers), "",
+             "| planner | success rate | planning time (s) median / mean | path length (m) "
+             "| path ratio vs astar | time ratio vs astar | execution success |",
+             "|---|---|---|---|---|---|---|"]
     for name, s in summary.items():
-        lines.append("| %s | %d | %d | %.1f%% | %.1f%% | %.3f | %.3f | %.3f | %.2f |" % (
-            name, s["tasks"], s["feasible"], 100 * s["success_rate"],
-            100 * s["success_rate_feasible"], s["time_median_s"], s["time_mean_s"],
-            s["time_p90_s"], s["path_length_mean_m"]))
+        lines.append("| %s | %s (%d / %d) | %s / %s | %s | %s | %s | %s |" % (
+            name, _num(100 * s["success_rate"], "%.1f%%"), s["solved"], s["tasks"],
+            _num(s["time_median_s"], "%.3f"), _num(s["time_mean_s"], "%.3f"),
+            _num(s["path_length_mean_m"], "%.2f"), _num(s["path_ratio_vs_astar"], "%.3f"),
+            _num(s["time_ratio_vs_astar"], "%.2f"),
+            _num(100 * s["execution_success_rate"], "%.1f%%")))
+    lines += ["", "Success: the plan is valid by SPEC 5 (the checker). Time and path length: "
+              "over successes. Ratios: against astar on the tasks both solved (path: mean of "
+              "the per-task ratios; time: median over median). Execution success: the valid "
+              "plans run closed-loop on the simulated team (SPEC 6), over the solved tasks.",
+              "", "Detail:", "",
+              "| planner | tasks | feasible | success (feasible) | time p90 (s) "
+              "| path ratio of means | both solved with astar | execution success (all tasks) "
+              "| fallbacks |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, s in summary.items():
+        lines.append("| %s | %d | %d | %s | %s | %s | %d | %s | %d |" % (
+            name, s["tasks"], s["feasible"], _num(100 * s["success_rate_feasible"], "%.1f%%"),
+            _num(s["time_p90_s"], "%.3f"), _num(s["path_ratio_of_means_vs_astar"], "%.3f"),
+            s["both_solved_with_astar"], _num(100 * s["execution_success_rate_all"], "%.1f%%"),
+            s["fallback_count"]))
     scen = sorted({r.scenario for r in result.rows})
     lines += ["", "Success by scenario (solved / tasks):", "",
               "| planner | " + " | ".join(scen) + " |", "|---|" + "---|" * len(scen)]
@@ -178,13 +387,19 @@ def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict
     with open(os.path.join(out_dir, "table.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     _plot_times(os.path.join(out_dir, "planning_time.png"), result)
+    _plot_scenarios(os.path.join(out_dir, "success_by_scenario.png"), result)
 
 
-def _plot_times(path: str, result: BenchmarkResult) -> None:
+def _pyplot():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def _plot_times(path: str, result: BenchmarkResult) -> None:
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     for name in sorted({r.planner for r in result.rows}):
         t = sorted(r.planning_time_s for r in result.rows if r.planner == name and r.success)
@@ -193,7 +408,34 @@ def _plot_times(path: str, result: BenchmarkResult) -> None:
     ax.set_xlabel("planning time (s), solved tasks")
     ax.set_ylabel("fraction of solved tasks")
     ax.grid(alpha=0.3)
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_scenarios(path: str, result: BenchmarkResult) -> None:
+    """Grouped bars: per scenario, each planner's success rate."""
+    plt = _pyplot()
+    names = sorted({r.planner for r in result.rows})
+    scen = sorted({r.scenario for r in result.rows})
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(scen) * max(len(names), 1) / 2), 4))
+    width = 0.8 / max(len(names), 1)
+    for k, name in enumerate(names):
+        rates = []
+        for sc in scen:
+            rs = [r for r in result.rows if r.planner == name and r.scenario == sc]
+            rates.append(sum(r.success for r in rs) / len(rs) if rs else 0.0)
+        ax.bar([i - 0.4 + (k + 0.5) * width for i in range(len(scen))], rates, width,
+               label=name)
+    ax.set_xticks(list(range(len(scen))))
+    ax.set_xticklabels([sc or "(none)" for sc in scen])
+    ax.set_ylim(0.0, 1.05)
+    ax.set_ylabel("success rate")
+    ax.grid(alpha=0.3, axis="y")
+    if names:
+        ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

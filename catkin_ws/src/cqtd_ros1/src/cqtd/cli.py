@@ -133,15 +133,20 @@ def cmd_benchmark(args) -> int:
     from tqdm import tqdm
 
     from cqtd.benchmark import run_benchmark, summarise, write_results
-    from cqtd.planning.registry import make_planner
+    from cqtd.execution import ExecutionConfig
 
     geom = _geometry(args)
-    planners = [make_planner(n, geom) for n in args.planners.split(",")]
-    reference = make_planner("astar", geom)
+    if args.workers < 1:
+        raise CliError("--workers must be at least 1, got %d" % args.workers)
+    names = [n.strip() for n in args.planners.split(",") if n.strip()]
+    if not names:
+        raise CliError("--planners: no planner named")
+    execution = None if args.no_execute else ExecutionConfig(calibration_dir=args.calibration)
     with tqdm(total=args.maps * args.tasks_per_map, desc="benchmark", unit="task") as bar:
-        result = run_benchmark(planners, geom, args.first_seed, args.maps, args.tasks_per_map,
-                               args.time_budget, args.feasibility_budget, reference,
-                               progress=bar)
+        result = run_benchmark(names, geom, args.first_seed, args.maps, args.tasks_per_map,
+                               args.time_budget, args.feasibility_budget, "astar",
+                               progress=bar, execute=not args.no_execute, execution=execution,
+                               workers=args.workers)
     summary = summarise(result, args.time_budget)
     command = "cqtd " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("cqtd") else \
         "cqtd benchmark ..."
@@ -231,6 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--feasibility-budget", type=float, default=120.0,
                    help="s for the astar re-run that settles unsolved tasks' feasibility")
     b.add_argument("--out", default="results/benchmark")
+    b.add_argument("--workers", type=int, default=1,
+                   help="processes, one map at a time each (default 1: in this process)")
+    b.add_argument("--no-execute", action="store_true",
+                   help="skip the closed-loop execution of the valid plans (SPEC 6)")
     b.set_defaults(func=cmd_benchmark)
 
     d = sub.add_parser("dataset", help="expert (astar) dataset for the diffusion planner")

@@ -35,12 +35,23 @@ class CheckpointError(ValueError):
     """A checkpoint folder that is missing, incomplete, corrupt or incompatible."""
 
 
+class ConditionConfig(StrictModel):
+    """How the height-map condition H was cut from a map (``trajectory.height_window``): the
+    planner must cut it the same way as the dataset did. Its cells per side are
+    ``ModelConfig.map_size``."""
+
+    window_m: float = Field(16.0, gt=0.0, le=200.0, description="m, side of the window")
+    unknown_fill_m: float = Field(0.0, ge=-10.0, le=10.0,
+                                  description="m relative to z_ref, unknown / off-map cells")
+
+
 class CheckpointConfig(StrictModel):
     """config.json."""
 
     format: str = Field(FORMAT, description="layout version, " + FORMAT)
     model: ModelConfig
     schedule: ScheduleConfig
+    condition: ConditionConfig = Field(default_factory=ConditionConfig)
     training: Dict[str, Any] = Field(default_factory=dict,
                                      description="record of the training settings")
 

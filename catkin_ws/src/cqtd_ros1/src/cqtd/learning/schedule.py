@@ -211,7 +211,7 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
                        inpaint: Optional[Callable[[torch.Tensor], torch.Tensor]] = None,
                        guidance: Optional[Callable[[torch.Tensor], torch.Tensor]] = None,
                        guidance_scale: float = 0.1, guidance_steps: int = 3,
-                       eta: Optional[float] = None) -> torch.Tensor:
+                       eta: Optional[float] = None, guidance_iters: int = 1) -> torch.Tensor:
     """Draw S_0 ~ p(S | c) by the reverse process, in normalised space.
 
     model: a ``TrajectoryDenoiser`` (``encode``, ``denoise``); cond: {"height": (B, 2, W, W),
@@ -219,7 +219,8 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
     steps: DDIM steps (None: the config's); generator: seeds the prior and any eta noise;
     inpaint: x -> x with the known entries overwritten (e.g. an ``Inpainting``), applied before
     every step and to the result; guidance: cost (B,) of the predicted S_0, its gradient
-    (times ``guidance_scale``) moves S_0 during the last ``guidance_steps`` steps.
+    (times ``guidance_scale``) moves S_0 during the last ``guidance_steps`` steps,
+    ``guidance_iters`` times per step (the known entries re-pinned after each move).
     Returns (B, L, C).
     """
     param = next(model.parameters())
@@ -235,7 +236,10 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
         if guidance is not None and i >= n - guidance_steps:
             # cost guidance on the S_0 estimate; eps re-derived so the step moves towards it
             x0 = schedule.predict_x0(eps, k, x)
-            x0 = x0 - guidance_scale * _cost_gradient(guidance, x0)
+            for _ in range(guidance_iters):
+                x0 = x0 - guidance_scale * _cost_gradient(guidance, x0)
+                if inpaint is not None:
+                    x0 = inpaint(x0)
             eps = schedule.eps_from_x0(x0, k, x)
         x = schedule.step(eps, k, x, eta=eta, generator=generator).prev_sample  # S_{k-1}
     if inpaint is not None:

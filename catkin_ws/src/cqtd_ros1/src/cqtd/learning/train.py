@@ -27,7 +27,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Dict, List, Literal, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Literal, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -35,7 +35,10 @@ import torch.nn.functional as F
 from pydantic import Field, ValidationError
 
 from cqtd.config import StrictModel
-from cqtd.learning.checkpoint import CheckpointConfig, save_checkpoint
+from cqtd.learning.checkpoint import (Checkpoint, CheckpointConfig, ConditionConfig,
+                                      save_checkpoint)
+
+CheckpointLike = Checkpoint
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser, parameter_counts
 from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig
@@ -53,6 +56,8 @@ class TrainConfig(StrictModel):
 
     model: ModelConfig = Field(default_factory=ModelConfig)
     schedule: ScheduleConfig = Field(default_factory=ScheduleConfig)
+    condition: ConditionConfig = Field(default_factory=ConditionConfig,
+                                       description="the dataset's height window")
     normalizer_mode: Literal["minmax", "meanstd"] = Field("minmax",
                                                           description="trajectory channels")
     steps: int = Field(20000, ge=1, description="optimiser steps in all")
@@ -66,6 +71,9 @@ class TrainConfig(StrictModel):
     val_every: int = Field(500, ge=1, description="steps between validation losses")
     val_batches: int = Field(8, ge=1, description="batches per validation")
     seed: int = Field(0, ge=0, description="seeds data order, steps k and noise")
+    closed_loop_every: int = Field(2000, ge=0, description="steps between closed-loop checks "
+                                                           "(0 = none)")
+    closed_loop_tasks: int = Field(10, ge=1, description="validation tasks per check")
 
 
 @dataclass
@@ -78,6 +86,7 @@ class TrainResult:
     step: int
     losses: List[float] = field(default_factory=list)
     val_losses: List[Tuple[int, float]] = field(default_factory=list)
+    closed_loop: List[Tuple[int, float]] = field(default_factory=list)
     steps_per_s: float = 0.0
     device: str = "cpu"
 
@@ -160,8 +169,8 @@ def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainRe
         "- training samples: %d; validation samples: %d" % (n_train, n_val),
         "- trajectory: L = %d states x C = %d channels (%s), local frame"
         % (m.horizon, m.channels, ", ".join(m.channel_names)),
-        "- height map: %d x %d cells, %d channels (elevation, unknown mask)"
-        % (m.map_size, m.map_size, m.map_channels),
+        "- height map: %d x %d cells over %.1f m, %d channels (elevation, unknown mask)"
+        % (m.map_size, m.map_size, config.condition.window_m, m.map_channels),
         "- normalisation: trajectory %s (cos/sin unscaled), elevation mean-std"
         % config.normalizer_mode, "",
         "## Model",
@@ -185,7 +194,12 @@ def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainRe
         % (_fmt(first), _fmt(last)),
         "- validation loss of the EMA model: %s" % (
             "%.4f at step %d" % (val[1], val[0]) if val else "not measured"),
-        "- planning success: not measured here (run the benchmark).", ""]
+        "- closed-loop check (validation tasks planned validly by samples + guidance alone, "
+        "no repair, no fallback): %s" % (
+            ", ".join("%.0f%% at step %d" % (100 * r, st) for st, r in result.closed_loop)
+            if result.closed_loop else "not run"),
+        "- planning success on the held-out test tasks: see the benchmark section below "
+        "(added by the benchmark run) and the README.", ""]
     return "\n".join(lines)
 
 
@@ -198,12 +212,16 @@ def _fmt(values: Sequence[float]) -> str:
 
 def train(config: TrainConfig, train_samples: Dict[str, np.ndarray],
           val_samples: Optional[Dict[str, np.ndarray]], out_dir: str, resume: bool = True,
-          progress: bool = True, device=None) -> TrainResult:
+          progress: bool = True, device=None,
+          closed_loop: Optional[Callable[[CheckpointLike], float]] = None) -> TrainResult:
     """Train (or resume training) up to ``config.steps`` steps; returns what the run did.
 
     samples: {"height" (N, 2, W, W), "start" (N, 3), "goal" (N, 4), "traj" (N, L, C)} raw
     float32 arrays (m, rad; local frame). resume: continue from ``out_dir/train_state.pt`` where
     it exists (else a fresh start overwrites it). device: None picks cuda if available, else cpu.
+    closed_loop: every ``config.closed_loop_every`` steps, called with the EMA model as a
+    ``Checkpoint`` (on the CPU copy); returns the fraction of validation tasks it planned
+    validly, logged as ``closed_loop_valid``.
     """
     import torch.distributed as dist
 
@@ -221,13 +239,14 @@ def train(config: TrainConfig, train_samples: Dict[str, np.ndarray],
     device = torch.device(device)
     try:
         return _train(config, train_samples, val_samples, out_dir, resume, progress, device,
-                      world, rank)
+                      world, rank, closed_loop)
     finally:
         if own_group:
             dist.destroy_process_group()
 
 
-def _train(config, train_samples, val_samples, out_dir, resume, progress, device, world, rank):
+def _train(config, train_samples, val_samples, out_dir, resume, progress, device, world, rank,
+           closed_loop=None):
     import torch.distributed as dist
     from torch.utils.data.distributed import DistributedSampler
     from tqdm import tqdm
@@ -288,8 +307,9 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
                          % (n_train, config.batch_size, world))
     counts = parameter_counts(model)
     cfg_record = CheckpointConfig(model=config.model, schedule=config.schedule,
+                                  condition=config.condition,
                                   training=json.loads(config.model_dump_json(
-                                      exclude={"model", "schedule"})))
+                                      exclude={"model", "schedule", "condition"})))
     os.makedirs(out_dir, exist_ok=True)
     log_path = os.path.join(out_dir, LOG_FILE)
     if state is None and rank == 0 and os.path.isfile(log_path):
@@ -352,6 +372,17 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
                     f.write(json.dumps({"step": done, "train_loss": float(np.mean(since_val)),
                                         "val_loss": v}) + "\n")
             since_val = []
+        if (closed_loop is not None and rank == 0 and config.closed_loop_every
+                and (done % config.closed_loop_every == 0 or done == config.steps)):
+            ckpt = Checkpoint(folder="", config=cfg_record, model=copy.deepcopy(ema).cpu().eval(),
+                              schedule=schedule, normalizer=normalizer, card="")
+            rate = float(closed_loop(ckpt))
+            result.closed_loop.append((done, rate))
+            with open(log_path, "a") as f:
+                f.write(json.dumps({"step": done, "closed_loop_valid": rate}) + "\n")
+            bar.write("step %d: closed-loop check, %.0f%% of validation tasks planned validly"
+                      % (done, 100.0 * rate))
+            model.train()
         if done % config.checkpoint_every == 0 and done != config.steps:
             save(done)
     bar.close()
@@ -382,6 +413,53 @@ def samples_from_dataset(arrays: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]
             "start": np.zeros((n, 3), dtype=np.float32),
             "goal": np.concatenate([np.asarray(arrays["goal_local"], np.float32), has_yaw], 1),
             "traj": np.asarray(arrays["trajectory"], dtype=np.float32)}
+
+
+def _closed_loop_check(data_dir: str, n_tasks: int) -> Callable[[Checkpoint], float]:
+    """A check that plans ``n_tasks`` validation tasks of the dataset (maps regenerated from
+    their seeds) with the ``cqtd`` planner -- samples and guidance only, no repair, no
+    fallback -- and returns the fraction the SPEC 5 checker accepts."""
+    from cqtd.calibration import TeamGeometry, default_geometry
+    from cqtd.checking.checker import check_plan
+    from cqtd.learning.dataset import DatasetConfig, load_shards, read_manifest
+    from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner
+    from cqtd.terrain.generator import generate_tasks
+
+    manifest = read_manifest(data_dir)
+    cfg = DatasetConfig.model_validate_json(json.dumps(manifest["config"]))
+    geom = TeamGeometry.load(cfg.calibration_dir) if cfg.calibration_dir else default_geometry()
+    val = load_shards(data_dir, "validation")
+    picks = np.linspace(0, len(val["map_seed"]) - 1, min(n_tasks, len(val["map_seed"])))
+    wanted = sorted({(int(val["map_seed"][i]), int(val["task_index"][i]))
+                     for i in picks.astype(int)})
+    cases = []
+    for seed in sorted({s for s, _ in wanted}):
+        emap, tasks = generate_tasks(seed, cfg.terrain_config(), cfg.tasks_per_map, geometry=geom)
+        cases += [(emap, t) for t in tasks if (seed, t.index) in wanted]
+
+    def check(ckpt: Checkpoint) -> float:
+        planner = CQTDPlanner(geom, CQTDConfig(repair_candidates=0, fallback="none"),
+                              checkpoint=ckpt)
+        ok = 0
+        for emap, task in cases:
+            res = planner.plan(emap, task, 10.0)
+            ok += bool(res.success and check_plan(emap, geom, task, res.plan).valid)
+        return ok / max(len(cases), 1)
+    return check
+
+
+def _dataset_condition(data_dir: str) -> Dict[str, float]:
+    """The height-window settings recorded in a dataset folder's manifest."""
+    from cqtd.learning.dataset import MANIFEST_NAME
+
+    path = os.path.join(data_dir, MANIFEST_NAME)
+    try:
+        with open(path) as f:
+            cfg = json.load(f)["config"]
+        return {"window_m": float(cfg["window_m"]), "unknown_fill_m": float(cfg["unknown_fill_m"])}
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise TrainError("%s: cannot read the dataset's window settings (%s)" % (path, err))\
+            from err
 
 
 def _load_split(data_dir: str, split: str) -> Dict[str, np.ndarray]:
@@ -429,12 +507,16 @@ def main(argv: Optional[List[str]] = None) -> int:
         model.setdefault("map_size", int(map_shape[-1]))
         model.setdefault("map_channels", int(map_shape[1]))
         base["model"] = model
+        base.setdefault("condition", _dataset_condition(args.data))
         config = TrainConfig.model_validate(base)
         if not args.resume and os.path.isfile(os.path.join(args.out, STATE_FILE)):
             raise TrainError("%s holds a training state; pass --resume or choose another --out"
                              % args.out)
+        check = None
+        if config.closed_loop_every and val_samples is not None:
+            check = _closed_loop_check(args.data, config.closed_loop_tasks)
         result = train(config, train_samples, val_samples, args.out, resume=args.resume,
-                       progress=not args.no_progress, device=args.device)
+                       progress=not args.no_progress, device=args.device, closed_loop=check)
     except (TrainError, ValidationError, OSError, ValueError) as err:
         print("cqtd-train: error: %s" % " ".join(str(err).split()), file=sys.stderr)
         return 2

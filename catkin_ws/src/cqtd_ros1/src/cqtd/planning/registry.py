@@ -8,13 +8,25 @@ from cqtd.planning.base import Planner
 from cqtd.planning.rrtstar import RRTStarPlanner
 
 
+def _cqtd(geometry: TeamGeometry) -> Planner:
+    from cqtd.planning.diffusion import CQTDPlanner  # torch: imported only when asked for
+    return CQTDPlanner(geometry)
+
+
+def _dqn(geometry: TeamGeometry) -> Planner:
+    from cqtd.planning.dqn import DQNPlanner
+    return DQNPlanner(geometry)
+
+
 class UnknownPlannerError(ValueError):
     """A planner name that no planner answers to."""
 
 
-#: name -> factory(geometry) -> Planner. Later planners (cqtd, rrtstar, dqn) register here.
+#: name -> factory(geometry) -> Planner. The learned planners load their model from models/.
 _FACTORIES: Dict[str, Callable[[TeamGeometry], Planner]] = {
     "astar": AStarPlanner,
+    "cqtd": _cqtd,
+    "dqn": _dqn,
     "rrtstar": RRTStarPlanner,
 }
 

@@ -18,12 +18,17 @@ from cqtd.config import StrictModel
 
 
 class ProgressConfig(StrictModel):
-    """Progress-clock settings (config/planner.yaml, key ``progress``)."""
+    """Progress-clock settings (config/planner.yaml, key ``progress``).
+
+    ``lag_stop`` stays below the payload monitor's ``tracking_error_slow`` (0.15 m): the clock
+    waits for a lagging robot before the monitor has to slow the team, and ``goal_tolerance``
+    keeps the payload well inside the 0.20 m goal tolerance of SPEC 5.3.
+    """
 
 
-    lag_ok: float = Field(0.05, gt=0.0, le=2.0, description="m: full speed up to this lag")
-    lag_stop: float = Field(0.20, gt=0.0, le=5.0, description="m: the clock holds at this lag")
-    goal_tolerance: float = Field(0.15, gt=0.0, le=1.0,
+    lag_ok: float = Field(0.04, gt=0.0, le=2.0, description="m: full speed up to this lag")
+    lag_stop: float = Field(0.12, gt=0.0, le=5.0, description="m: the clock holds at this lag")
+    goal_tolerance: float = Field(0.08, gt=0.0, le=1.0,
                                   description="m: each robot this close to its last state")
     max_step: float = Field(0.2, gt=0.0, le=1.0,
                             description="s: longest wall-clock step integrated at once")

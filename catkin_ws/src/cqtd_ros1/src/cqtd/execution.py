@@ -1,0 +1,419 @@
+"""Execution success (SPEC section 6): one plan run closed-loop on two simulated Go1s, ROS-free.
+
+``execute_plan`` wires the very core pieces the ROS graph of ``sim.launch`` wires, at the rates
+its configs give, on a simulated clock (nothing sleeps, nothing reads a clock):
+
+==================  =====================================================  =========
+node                core piece                                             rate
+==================  =====================================================  =========
+mock_champ_node     ``cqtd.sim.go1.SimGo1`` per robot (lag, slip, noise,    50 Hz
+                    drift; seeded)
+pose_ekf_node       the fused pose, see *Estimator* below                  50 Hz
+team_planner_node   ``cqtd.planning.executive.TransportExecutive``: the     20 Hz
+                    team's one ``ProgressClock`` (held on STOP)
+tracker_node        ``cqtd.tracking.controller.BodyFrameTracker`` per       30 Hz
+                    robot on ``reference.sample_plan`` at the extrapolated
+                    ``t_ref``
+payload_monitor     ``cqtd.safety.monitor.PayloadMonitor`` (fused poses,    20 Hz
+                    CHAMP health, tracking errors, 3-D with the map)
+cmd_mux_node        ``cqtd.command.mux.CommandMux`` per robot (STOP: zero;  30 Hz
+                    SLOW: scaled)
+champ_bridge_node   ``cqtd.command.bridge.CommandBridge`` per robot         50 Hz
+                    (clamp, acceleration ramp, watchdog) and
+                    ``ChampHealth``
+==================  =====================================================  =========
+
+At equal stamps the components run in the order of the table (the simulated robots first, so
+a command reaches the legs one bridge period later, as over ROS). Messages arrive instantly.
+The plan is executed as given: there are no replans (the benchmark judges the plan, not the
+replanner), and a latched STOP is never cleared (no operator).
+
+*Estimator*: by default (``estimator="complementary"``) a robot's fused pose is dead-reckoned
+on its leg odometry's motion and pulled by ``pose_gain`` toward each absolute pose measurement
+(the sim's noisy pose source, 10 Hz): a constant-gain filter, about as accurate as the EKF here
+(~1-2 cm) at a fraction of its cost. ``estimator="ekf"`` runs ``cqtd.estimation.PoseFilter``
+on leg odometry, IMU yaw rate and absolute poses as pose_ekf_node does (about twice the CPU
+time of a whole run).
+
+The verdict is judged on the TRUE simulated poses (never the estimates): every simulator step's
+team state goes through ``cqtd.team.constraints.evaluate_states`` (SPEC 2: footprints, payload
+clearance and pitch, leaving the map or NaN cells = collision); the mount-distance error is the
+3-D ``| |m_a - m_b| - D |`` with both robots' heights from the terrain (what
+``cqtd.sim.go1.mount_distance`` gives on the sim's true poses) and must stay <= 0.05 m; the true
+payload must end within the SPEC 5.3 goal tolerances; and the team must finish (the progress
+clock done, both at the goal) within ``time_limit_factor x duration + time_limit_extra_s``.
+Everything is deterministic per ``seed``.
+"""
+
+import functools
+import math
+import os
+from dataclasses import dataclass
+from typing import List, Literal, Optional, Tuple
+
+import numpy as np
+from pydantic import Field
+
+from cqtd.angles import angle_diff, wrap_angle
+from cqtd.calibration import DEFAULT_CALIBRATION_DIR, TeamGeometry, load_robot_calibration
+from cqtd.checking.checker import Tolerances
+from cqtd.command.bridge import BridgeConfig, ChampHealth, CommandBridge, accel_array
+from cqtd.command.mux import CommandMux, MuxConfig
+from cqtd.config import StrictModel
+from cqtd.estimation import planar
+from cqtd.estimation.config import EkfConfig
+from cqtd.estimation.ekf import PoseFilter
+from cqtd.io.task_file import Task
+from cqtd.planning.base import Plan, PlanResult
+from cqtd.planning.executive import ExecutiveConfig, TransportExecutive, payload_pose
+from cqtd.safety.monitor import PayloadMonitor, SafetyConfig, SafetyLevel
+from cqtd.sim.go1 import SimConfig, SimGo1, SimState
+from cqtd.team.constraints import Violation, describe, evaluate_states
+from cqtd.team.kinematics import closed_chain_robots
+from cqtd.terrain.elevation_map import ElevationMap
+from cqtd.tracking.controller import BodyFrameTracker, TrackerConfig
+from cqtd.tracking.progress import ProgressConfig
+from cqtd.tracking.reference import distance_to_reference, extrapolate_t_ref, sample_plan
+
+Pose2 = Tuple[float, float, float]
+
+#: Rules that make a true state a collision (the mount distance is judged on its own limit).
+COLLISION_MASK = ~(1 << int(Violation.MOUNT_DISTANCE))
+#: True states judged per evaluate_states call.
+JUDGE_CHUNK = 1000
+
+
+class ExecutionConfig(StrictModel):
+    """Closed-loop execution settings; the nested models are the nodes' own configs (their
+    YAML defaults), the rates those of config/*.yaml."""
+
+    sim: SimConfig = Field(default_factory=SimConfig,
+                           description="both simulated robots (seed replaced per robot)")
+    sim_rate: float = Field(50.0, ge=5.0, le=500.0, description="Hz, simulator step "
+                                                                "(mock.yaml rate)")
+    estimator: Literal["complementary", "ekf"] = Field(
+        "complementary", description="fused pose: odometry + absolute poses at a fixed gain, "
+                                     "or the EKF")
+    pose_gain: float = Field(0.2, gt=0.0, le=1.0,
+                             description="complementary: weight of each absolute pose; 1 = the "
+                                         "last pose carried forward by the odometry")
+    ekf: EkfConfig = Field(default_factory=EkfConfig, description="ekf.yaml filter")
+    planner_rate: float = Field(20.0, ge=5.0, le=100.0, description="Hz, progress clock "
+                                                                    "(planner.yaml rate)")
+    progress: ProgressConfig = Field(default_factory=ProgressConfig)
+    pose_timeout: float = Field(0.3, gt=0.0, le=5.0,
+                                description="s, older fused poses hold the clock and the trackers")
+    tracker_rate: float = Field(30.0, ge=20.0, le=200.0, description="Hz (tracker.yaml rate)")
+    progress_timeout: float = Field(0.3, gt=0.0, le=2.0, description="s (tracker.yaml)")
+    gains: TrackerConfig = Field(default_factory=TrackerConfig, description="tracker.yaml gains")
+    monitor_rate: float = Field(20.0, gt=0.0, le=200.0, description="Hz (safety.yaml rate)")
+    tracking_timeout: float = Field(0.5, gt=0.0, le=10.0, description="s (safety.yaml)")
+    safety: SafetyConfig = Field(default_factory=SafetyConfig,
+                                 description="safety.yaml thresholds")
+    safety_timeout: float = Field(0.3, gt=0.0, le=5.0,
+                                  description="s, planner: an older verdict holds the clock")
+    mux: MuxConfig = Field(default_factory=MuxConfig, description="mux.yaml")
+    bridge: BridgeConfig = Field(default_factory=BridgeConfig, description="bridge.yaml")
+    calibration_dir: str = Field("", description="folder with <robot>.yaml (acceleration "
+                                                 "limits); '' = the shipped calibration/")
+    max_mount_error_m: float = Field(0.05, gt=0.0, le=0.5,
+                                     description="m, SPEC 6 limit on the true mount-distance error")
+    time_limit_factor: float = Field(2.0, ge=1.0, le=100.0,
+                                     description="the run must finish within factor x duration")
+    time_limit_extra_s: float = Field(20.0, ge=0.0, le=600.0, description="... + this, s")
+    settle_s: float = Field(1.0, ge=0.0, le=10.0,
+                            description="s simulated after the finish (or a STOP) before judging")
+
+
+@dataclass(frozen=True)
+class ExecutionResult:
+    """The verdict on one executed plan (SPEC 6).
+
+    Attributes:
+        success: reached and not collided and max_mount_error_m <= the limit and finished in time.
+        reached: the true payload ended within the SPEC 5.3 goal tolerances.
+        collided: some true state broke a SPEC 2 rule (robot or payload footprint, pitch,
+            leaving the map / NaN cells; the mount distance has its own limit).
+        max_mount_error_m: the largest true | |m_a - m_b| - D |, m (inf where heights unknown).
+        stopped: the safety monitor's STOP fired (it latches: the run ends there).
+        duration_s: simulated time until the team finished (or the run ended), s.
+        finished: the progress clock completed the plan with the team at the goal.
+        goal_error_m: the true payload's final xy distance from the goal, m.
+        message: why it failed ("" on success).
+    """
+
+    success: bool
+    reached: bool
+    collided: bool
+    max_mount_error_m: float
+    stopped: bool
+    duration_s: float
+    finished: bool = False
+    goal_error_m: float = float("nan")
+    message: str = ""
+
+
+class _GivenPlan:
+    """A 'planner' that returns the plan under test (so the executive runs as in the node)."""
+
+    name = "given"
+
+    def __init__(self, plan: Plan):
+        self._plan = plan
+
+    def plan(self, emap, task, time_budget_s) -> PlanResult:
+        return PlanResult(True, self._plan, 0.0)
+
+
+class _Complementary:
+    """Fused pose: dead reckoning on the leg odometry's motion, pulled by ``gain`` toward each
+    absolute pose measurement (a constant-gain filter; gain 1 = the last measurement carried
+    forward by the odometry)."""
+
+    def __init__(self, gain: float) -> None:
+        self.gain = gain
+        self.pose: Optional[Pose2] = None
+        self._odom: Optional[Pose2] = None
+
+    def update(self, s: SimState) -> Optional[Pose2]:
+        if self.pose is not None and self._odom is not None:
+            delta = planar.compose(planar.inverse(self._odom), s.odom_pose)
+            self.pose = planar.compose(self.pose, delta)
+        self._odom = s.odom_pose
+        m = s.pose_measurement
+        if m is not None:
+            if self.pose is None:
+                self.pose = m
+            else:
+                g, p = self.gain, self.pose
+                self.pose = (p[0] + g * (m[0] - p[0]), p[1] + g * (m[1] - p[1]),
+                             float(wrap_angle(p[2] + g * float(angle_diff(m[2], p[2])))))
+        return self.pose
+
+
+class _Ekf:
+    """pose_ekf_node's use of ``PoseFilter`` on one simulated robot."""
+
+    def __init__(self, cfg: EkfConfig, sim: SimGo1) -> None:
+        self.filter = PoseFilter(cfg)
+        self.odom_cov = planar.planar_block(sim.odom_twist_covariance())
+        self.pose_cov = planar.planar_block(sim.pose_covariance())
+        self.rate_var = float(sim.imu_covariances()[1][8])
+
+    def update(self, s: SimState) -> Optional[Pose2]:
+        f = self.filter
+        if s.pose_measurement is not None:
+            x, y, yaw = s.pose_measurement
+            f.update_pose(s.t, x, y, yaw, self.pose_cov, now=s.t)
+        f.update_odom(s.t, s.odom_twist, self.odom_cov, now=s.t)
+        f.update_imu(s.t, s.imu_rate, self.rate_var, now=s.t)
+        if not f.initialised:
+            return None
+        x = f.estimate(s.t)[0]
+        return (float(x[0]), float(x[1]), float(x[2]))
+
+
+@functools.lru_cache(maxsize=8)
+def _acceleration_limits(calibration_dir: str, names: Tuple[str, str]
+                         ) -> Tuple[Tuple[float, ...], ...]:
+    """Each robot's (a_x m/s^2, a_y m/s^2, alpha rad/s^2) from its calibration file."""
+    folder = calibration_dir or DEFAULT_CALIBRATION_DIR
+    return tuple(tuple(float(a) for a in accel_array(load_robot_calibration(
+        os.path.join(folder, n + ".yaml")).acceleration_limits)) for n in names)
+
+
+def robot_seeds(seed: int) -> Tuple[int, int]:
+    """The two simulated robots' noise seeds (distinct, deterministic) for a run's ``seed``."""
+    state = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0x5EED]).generate_state(2)
+    return int(state[0]), int(state[1])
+
+
+def _period_times(rate: float):
+    """Tick times k / rate (s), without drift."""
+    k = 0
+    while True:
+        yield k / rate
+        k += 1
+
+
+def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan, seed: int,
+                 config: Optional[ExecutionConfig] = None) -> ExecutionResult:
+    """Run ``plan`` for ``task`` closed-loop on ``emap`` (see the module docstring).
+
+    The robots start where the task puts them (closed chain under the start payload pose, the
+    task's start headings), at rest, at simulated time 0.
+
+    Raises:
+        ValueError: the plan has no states.
+    """
+    cfg = config or ExecutionConfig()
+    if plan is None or len(plan) == 0:
+        raise ValueError("execute_plan: the plan has no states")
+    tol = Tolerances()
+    start_xy = closed_chain_robots(emap, geom, np.array([task.start[:2]]),
+                                   np.array([task.start[2]]))[0]
+    accel = _acceleration_limits(cfg.calibration_dir, tuple(geom.robot_names))
+    limits = [np.asarray(geom.velocity_limits[i], dtype=np.float64) for i in range(2)]
+    sims, estimators, trackers, muxes, bridges, healths = [], [], [], [], [], []
+    for i, robot_seed in enumerate(robot_seeds(seed)):
+        start = (float(start_xy[i, 0]), float(start_xy[i, 1]), float(task.start_headings[i]))
+        sim = SimGo1(cfg.sim.model_copy(update={"seed": robot_seed}), accel[i], start, emap)
+        sims.append(sim)
+        estimators.append(_Ekf(cfg.ekf, sim) if cfg.estimator == "ekf"
+                          else _Complementary(cfg.pose_gain))
+        trackers.append(BodyFrameTracker(cfg.gains))
+        muxes.append(CommandMux(cfg.mux))
+        bridges.append(CommandBridge(cfg.bridge, limits[i], accel[i]))
+        healths.append(ChampHealth(cfg.bridge.champ_timeout, cfg.bridge.require_imu))
+    monitor = PayloadMonitor(cfg.safety, geom, emap)
+    executive = TransportExecutive(
+        ExecutiveConfig(goal_tolerance=tol.goal_xy_m,
+                        goal_yaw_tolerance_deg=math.degrees(tol.goal_yaw_rad),
+                        progress=cfg.progress),
+        geom, _GivenPlan(plan))  # type: ignore[arg-type]
+
+    # Messages in flight (latest value and when it arrived, s).
+    cmd_to_sim = [np.zeros(3), np.zeros(3)]            # bridge -> CHAMP cmd_vel
+    fused: List[Optional[Pose2]] = [None, None]        # odometry/filtered
+    fused_at: List[Optional[float]] = [None, None]
+    progress = None                                    # (t_ref, rate, done, received)
+    track_err: List[Optional[Tuple[float, float]]] = [None, None]   # tracker/error
+    mux_out: List[Optional[Tuple[Tuple[float, float, float], float]]] = [None, None]
+    safety: Optional[Tuple[float, int]] = None         # /team/safety at the planner
+    planned = False
+    truth_xy: List[np.ndarray] = []
+    truth_yaw: List[np.ndarray] = []
+
+    limit = cfg.time_limit_factor * plan.duration + cfg.time_limit_extra_s
+    end = limit
+    finished_at: Optional[float] = None
+    stopped_at: Optional[float] = None
+    clocks = [_period_times(r) for r in (cfg.sim_rate, cfg.planner_rate, cfg.tracker_rate,
+                                         cfg.monitor_rate, cfg.mux.rate, cfg.bridge.rate)]
+    due = [next(c) for c in clocks]
+    now = last = 0.0
+    while True:
+        now = min(due)
+        if now > end + 1e-9:
+            break
+        last = now
+        fire = [abs(d - now) <= 1e-9 for d in due]
+        for k, f in enumerate(fire):
+            if f:
+                due[k] = next(clocks[k])
+
+        if fire[0]:                                    # mock CHAMP + EKF
+            for i in range(2):
+                s = sims[i].step(now, cmd_to_sim[i])
+                healths[i].odom_received(now)
+                healths[i].imu_received(now)
+                pose = estimators[i].update(s)
+                if pose is not None:
+                    fused[i], fused_at[i] = pose, now
+            truth_xy.append(np.array([sims[0].pose[:2], sims[1].pose[:2]]))
+            truth_yaw.append(np.array([sims[0].pose[2], sims[1].pose[2]]))
+
+        if fire[1]:                                    # team planner: the progress clock
+            fresh = all(a is not None and now - a <= cfg.pose_timeout for a in fused_at)
+            xy = np.array([fused[0][:2], fused[1][:2]]) if fresh else None  # type: ignore
+            if not planned and xy is not None:
+                yaw = np.array([fused[0][2], fused[1][2]])  # type: ignore[index]
+                executive.plan_from(now, emap, task.goal, xy, yaw)
+                planned = True
+            if planned:
+                stop = safety is None or now - safety[0] > cfg.safety_timeout \
+                    or safety[1] == SafetyLevel.STOP
+                step = executive.step(now, xy, hold=stop)
+                progress = (step.t_ref, step.rate, step.done, now)
+                if step.done and finished_at is None:
+                    finished_at = now
+                    end = min(end, now + cfg.settle_s)
+
+        if fire[2]:                                    # both trackers
+            t_ref = None
+            ref = None
+            if progress is not None:
+                t_ref = extrapolate_t_ref(progress[0], progress[1], progress[3], now,
+                                          cfg.progress_timeout)
+                ref = sample_plan(plan, progress[0] if t_ref is None else t_ref)
+            for i in range(2):
+                pose = fused[i]
+                pose_ok = pose is not None and now - fused_at[i] <= cfg.pose_timeout  # type: ignore
+                if ref is not None and pose is not None:
+                    track_err[i] = (distance_to_reference(ref, i, pose[0], pose[1]), now)
+                if ref is None or t_ref is None or progress[2] or not pose_ok:  # type: ignore
+                    trackers[i].reset()
+                    cmd = np.zeros(3)
+                else:
+                    cmd = trackers[i].update(now, ref.xy[i], ref.yaw[i],
+                                             ref.velocity[i] * max(0.0, progress[1]),  # type: ignore
+                                             pose, limits[i])
+                muxes[i].offer("auto", now, cmd)
+
+        if fire[3]:                                    # payload monitor
+            errs = [e[0] if e is not None and now - e[1] <= cfg.tracking_timeout else None
+                    for e in track_err]
+            status = monitor.update(now, fused, fused_at, [h.ok(now) for h in healths],
+                                    [now, now], errs)
+            safety = (now, int(status.level))
+            for m in muxes:
+                m.safety(now, status.level)
+            if status.latched and stopped_at is None:
+                stopped_at = now
+                end = min(end, now + cfg.settle_s)
+
+        if fire[4]:                                    # command muxes
+            for i in range(2):
+                v, _ = muxes[i].update(now)
+                mux_out[i] = (v, now)
+
+        if fire[5]:                                    # CHAMP bridges
+            for i in range(2):
+                out = mux_out[i]
+                cmd_to_sim[i] = bridges[i].update(now, None if out is None else out[0],
+                                                  None if out is None else out[1])
+
+    return _judge(emap, geom, task, cfg, tol, np.array(truth_xy), np.array(truth_yaw),
+                  finished_at, stopped_at, limit, last)
+
+
+def _judge(emap: ElevationMap, geom: TeamGeometry, task: Task, cfg: ExecutionConfig,
+           tol: Tolerances, xy: np.ndarray, yaw: np.ndarray, finished_at: Optional[float],
+           stopped_at: Optional[float], limit: float, last: float) -> ExecutionResult:
+    """The verdict from the true states [N, 2, 2] / [N, 2] of every simulator step."""
+    chunks = [evaluate_states(emap, geom, xy[k:k + JUDGE_CHUNK], yaw[k:k + JUDGE_CHUNK])
+              for k in range(0, len(xy), JUDGE_CHUNK)]      # bounded memory on long runs
+    violations = np.concatenate([c.violations for c in chunks])
+    bad = np.nonzero(violations & COLLISION_MASK)[0]
+    collided = bool(bad.size)
+    err = np.abs(np.concatenate([c.distance_error for c in chunks]))
+    max_err = float(np.max(np.where(np.isfinite(err), err, np.inf))) if err.size else 0.0
+    x, y, psi = payload_pose(xy[-1])
+    goal_err = math.hypot(x - task.goal[0], y - task.goal[1])
+    reached = goal_err <= tol.goal_xy_m and (
+        not task.goal_has_yaw or abs(float(angle_diff(psi, task.goal[2]))) <= tol.goal_yaw_rad)
+    finished = finished_at is not None and finished_at <= limit
+    reasons = []
+    if stopped_at is not None:
+        reasons.append("safety STOP at %.2f s" % stopped_at)
+    if collided:
+        k = int(bad[0])
+        reasons.append("collision at %.2f s (%s)" % (k / cfg.sim_rate,
+                                                    describe(int(violations[k])
+                                                             & COLLISION_MASK)))
+    if max_err > cfg.max_mount_error_m:
+        reasons.append("true mount-distance error %.3f m > %.3f m" % (max_err,
+                                                                      cfg.max_mount_error_m))
+    if goal_err > tol.goal_xy_m:
+        reasons.append("payload ended %.3f m from the goal" % goal_err)
+    elif not reached:
+        reasons.append("payload ended %.1f deg off the goal yaw"
+                       % math.degrees(abs(float(angle_diff(psi, task.goal[2])))))
+    if not finished:
+        reasons.append("not finished within %.1f s" % limit)
+    success = reached and not collided and max_err <= cfg.max_mount_error_m and finished
+    return ExecutionResult(success=success, reached=bool(reached), collided=collided,
+                           max_mount_error_m=max_err, stopped=stopped_at is not None,
+                           duration_s=float(finished_at if finished_at is not None else last),
+                           finished=finished, goal_error_m=goal_err,
+                           message="; ".join(reasons))

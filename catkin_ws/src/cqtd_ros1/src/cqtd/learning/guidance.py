@@ -1,0 +1,172 @@
+"""Differentiable versions of the SPEC section 2 costs, for guiding and repairing samples.
+
+The checker's rules (``team.constraints.evaluate_states``) are exact but piecewise constant;
+guidance needs gradients. ``CostField`` turns one elevation map into smooth fields once per
+task, and ``trajectory_cost`` scores a batch of raw trajectories (B, L, C) in a task frame:
+
+* **robot traversability** (Eq. 7): ``robot_clearance`` is the signed distance (m) from each
+  cell to the nearest *blocking* cell -- unknown, off the map, or rough: max - min height over a
+  robot-width neighbourhood above the step height h_step. Points along each robot's long
+  axis (centre and both ends) pay ``relu(margin - distance)^2``.
+* **payload collision** (Eqs. 4, 13): at points along the payload axis, the terrain
+  (max-filtered over the payload's half-width) must stay ``clearance`` below the axis, whose
+  height runs linearly from mount a to mount b (robot heights from the map + h_m):
+  ``relu(H + clearance + margin - bottom)^2``.
+* **payload pitch**: ``relu(|z_b - z_a| - D sin(max pitch) + margin)^2``.
+* **segment turn** (SPEC 5.1): the payload may turn about 20 deg per segment; more pays.
+
+The robots stand at centre -+ D/2 (cos psi, sin psi) (the planar form of Eq. 2); the exact
+closed-chain span is restored when the planner decodes the trajectory. Fields are sampled
+bilinearly (``torch.nn.functional.grid_sample``) in the map frame.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from scipy import ndimage
+
+from cqtd.calibration import TeamGeometry
+from cqtd.learning.trajectory import Channel, LocalFrame
+from cqtd.terrain.elevation_map import ElevationMap
+
+#: Height (m) given to unknown and off-map cells in the payload field: above any payload.
+_BLOCKED_HEIGHT = 50.0
+#: Axial fractions along the payload (mount a = 0, mount b = 1; the box overhangs a little).
+_PAYLOAD_T = (-0.06, 0.12, 0.31, 0.5, 0.69, 0.88, 1.06)
+#: Points along each robot's long axis, as fractions of its half-length.
+_ROBOT_U = (-1.0, -0.5, 0.0, 0.5, 1.0)
+
+
+@dataclass
+class CostWeights:
+    """Weights and margins of ``trajectory_cost`` (m where a margin)."""
+
+    robot: float = 1.0
+    payload: float = 1.0
+    pitch: float = 1.0
+    turn: float = 1.0
+    robot_margin_m: float = 0.2
+    payload_margin_m: float = 0.04
+    pitch_margin_m: float = 0.03
+    max_turn_rad: float = math.radians(14.0)
+
+
+class CostField:
+    """The smooth fields of one elevation map (torch float32, [1, 1, ny, nx]).
+
+    Attributes:
+        height: bilinear terrain height (unknown filled with the nearest known height).
+        payload_height: height max-filtered over the payload's half-width; unknown and
+            off-map cells high above any payload.
+        robot_clearance: signed distance (m) to the nearest cell a robot must not cover
+            (negative inside such cells: the distance out of them).
+    """
+
+    def __init__(self, emap: ElevationMap, geom: TeamGeometry) -> None:
+        self.geom = geom
+        self.resolution = float(emap.resolution)
+        self.origin = np.asarray(emap.origin, dtype=np.float64)
+        elev = np.asarray(emap.elevation, dtype=np.float64)
+        unknown = ~np.isfinite(elev)
+        if unknown.all():
+            filled = np.zeros_like(elev)
+        elif unknown.any():
+            idx = ndimage.distance_transform_edt(unknown, return_distances=False,
+                                                 return_indices=True)
+            filled = elev[tuple(idx)]
+        else:
+            filled = elev
+        res = self.resolution
+        # A one-cell blocked border: footprints leaving the map collide (SPEC 5.4).
+        pad_h = np.pad(np.where(unknown, _BLOCKED_HEIGHT, filled), 1,
+                       constant_values=_BLOCKED_HEIGHT)
+        half_w = max(1, int(math.ceil(0.5 * geom.payload_width / res)))
+        self._payload = ndimage.maximum_filter(pad_h, size=2 * half_w + 1, mode="nearest")
+        rw = max(1, int(math.ceil(0.5 * float(np.min(geom.footprint_width)) / res)))
+        rough = (ndimage.maximum_filter(filled, size=2 * rw + 1, mode="nearest")
+                 - ndimage.minimum_filter(filled, size=2 * rw + 1, mode="nearest"))
+        # flat tops of obstacles are not rough, but a robot cannot get up there either: cells
+        # more than two step heights above the lowest ground within ~1.2 m count as blocked
+        low = ndimage.minimum_filter(filled, size=2 * int(math.ceil(0.6 / res)) + 1,
+                                     mode="nearest")
+        step = float(np.min(geom.step_height))
+        blocked = np.pad(unknown | (rough > step) | (filled - low > 2.0 * step), 1,
+                         constant_values=True)
+        # signed: negative inside blocked areas, so the gradient leads out of them too
+        self._clear = (ndimage.distance_transform_edt(~blocked)
+                       - ndimage.distance_transform_edt(blocked)) * res
+        self._height = np.pad(filled, 1, mode="edge")
+        self.height = self._tensor(self._height)
+        self.payload_height = self._tensor(self._payload)
+        self.robot_clearance = self._tensor(self._clear)
+        self._shape = self._height.shape  # padded (ny + 2, nx + 2)
+        #: robot clearance (m) on the map's own cells, numpy [ny, nx]
+        self.clearance_m = self._clear[1:-1, 1:-1]
+
+    @staticmethod
+    def _tensor(a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))[None, None]
+
+    def sample(self, field: torch.Tensor, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Bilinear ``field`` at map-frame points x, y (any equal shapes) -> that shape."""
+        ny, nx = self._shape
+        col = (x - float(self.origin[0])) / self.resolution + 1.0  # +1: the padding
+        row = (y - float(self.origin[1])) / self.resolution + 1.0
+        grid = torch.stack([2.0 * col / (nx - 1) - 1.0, 2.0 * row / (ny - 1) - 1.0], dim=-1)
+        out = F.grid_sample(field.to(x.dtype), grid.reshape(1, 1, -1, 2), mode="bilinear",
+                            padding_mode="border", align_corners=True)
+        return out.reshape(x.shape)
+
+
+def _to_map(frame: LocalFrame, x: torch.Tensor, y: torch.Tensor):
+    c, s = math.cos(frame.origin[2]), math.sin(frame.origin[2])
+    return frame.origin[0] + c * x - s * y, frame.origin[1] + s * x + c * y
+
+
+def trajectory_cost(traj: torch.Tensor, field: CostField, frame: LocalFrame,
+                    weights: CostWeights = CostWeights()) -> torch.Tensor:
+    """Cost (B,) of raw trajectories (B, L, C) in ``frame`` (0 = no rule near breaking)."""
+    geom = field.geom
+    d = float(geom.mount_distance)
+    norm = torch.sqrt(traj[..., Channel.COS_PSI] ** 2 + traj[..., Channel.SIN_PSI] ** 2) + 1e-6
+    cp, sp = traj[..., Channel.COS_PSI] / norm, traj[..., Channel.SIN_PSI] / norm
+    cx, cy = traj[..., Channel.X], traj[..., Channel.Y]
+    # robots (planar Eq. 2) and their map-frame points
+    robots = [(cx - 0.5 * d * cp, cy - 0.5 * d * sp), (cx + 0.5 * d * cp, cy + 0.5 * d * sp)]
+    heading_ch = ((Channel.COS_H1, Channel.SIN_H1), (Channel.COS_H2, Channel.SIN_H2))
+    cost = traj.new_zeros(traj.shape[0])
+    z = []
+    for i, ((rx, ry), (ch, sh)) in enumerate(zip(robots, heading_ch)):
+        hn = torch.sqrt(traj[..., ch] ** 2 + traj[..., sh] ** 2) + 1e-6
+        hc, hs = traj[..., ch] / hn, traj[..., sh] / hn
+        half = 0.5 * float(geom.footprint_length[i])
+        pts = [(rx + u * half * hc, ry + u * half * hs) for u in _ROBOT_U]
+        px = torch.stack([p[0] for p in pts], dim=-1)
+        py = torch.stack([p[1] for p in pts], dim=-1)
+        mx, my = _to_map(frame, px, py)
+        clear = field.sample(field.robot_clearance, mx, my)
+        cost = cost + weights.robot * (F.relu(weights.robot_margin_m - clear) ** 2).sum((1, 2))
+        zx, zy = _to_map(frame, rx, ry)
+        z.append(field.sample(field.height, zx, zy) + float(geom.mount_height[i]))
+    za, zb = z
+    # payload bottom along its axis
+    t = torch.tensor(_PAYLOAD_T, dtype=traj.dtype, device=traj.device)
+    (ax, ay), (bx, by) = robots
+    px = ax[..., None] + t * (bx - ax)[..., None]
+    py = ay[..., None] + t * (by - ay)[..., None]
+    mx, my = _to_map(frame, px, py)
+    terrain = field.sample(field.payload_height, mx, my)
+    bottom = za[..., None] + t * (zb - za)[..., None]
+    gap = bottom - terrain - float(geom.clearance)
+    cost = cost + weights.payload * (F.relu(weights.payload_margin_m - gap) ** 2).sum((1, 2))
+    pitch = torch.abs(zb - za) - d * math.sin(float(geom.max_pitch))
+    cost = cost + weights.pitch * (F.relu(pitch + weights.pitch_margin_m) ** 2).sum(1)
+    # payload turn per segment: the angle between consecutive (cos, sin) psi vectors
+    cross = cp[:, :-1] * sp[:, 1:] - sp[:, :-1] * cp[:, 1:]
+    dot = cp[:, :-1] * cp[:, 1:] + sp[:, :-1] * sp[:, 1:]
+    turn = torch.atan2(cross, dot)
+    cost = cost + weights.turn * (F.relu(torch.abs(turn) - weights.max_turn_rad) ** 2).sum(1)
+    return cost

@@ -1,0 +1,373 @@
+"""``cqtd``: the conditional diffusion planner (paper section III, upper and lower level).
+
+One ``plan`` call:
+
+1. **Condition.** The task frame (``trajectory.local_frame``: origin at the start payload
+   centre, x along its yaw), the height window H cut from the map exactly as the dataset cut
+   it (the checkpoint's ``condition``), the start and the goal in that frame.
+2. **Sample** a batch of ``candidates`` trajectories at once with DDIM
+   (``schedule.conditional_sample``): the start pose and both start headings, and the goal
+   position (and yaw when the goal has one), are pinned by inpainting; during the last
+   ``guidance_steps`` steps the S_0 estimate is moved down the gradient of the
+   differentiable SPEC 2 costs (``learning.guidance``: robot traversability, payload
+   clearance, pitch, turn per segment; Eqs. 4, 7, 13).
+3. **Decode and re-time** (the lower level): channels -> robots on the terrain by the closed
+   chain (Eqs. 2-3 / 10-11, ``trajectory.channels_to_states``), stamps by the minimum-time
+   parametrisation under both robots' anisotropic limits (Eqs. 5-6, 9, 12,
+   ``team.timing.parametrise``).
+4. **Select** the shortest candidate the SPEC 5 checker accepts.
+5. **Repair** (bounded): when none is valid, the ``repair_candidates`` lowest-cost ones get
+   ``repair_iters`` gradient steps on the same costs plus a smoothness term, endpoints held,
+   and are checked again.
+6. **Fallback**: still nothing valid -> ``astar`` with the remaining budget; the result's
+   ``info["fallback"]`` says so (``"astar"``), and ``info["source"]`` names what produced the
+   returned plan (``"sample"``, ``"repair"`` or ``"astar"``).
+
+Goals farther than the window reaches are planned **receding-horizon**: a coarse 2-D route
+(Dijkstra over the robot-clearance field at ``route_cell_m``) gives sub-goals at most
+``reach_m`` apart; each leg is sampled from the previous leg's end state (free yaw at
+sub-goals) and the legs are joined and re-timed as one plan.
+
+``CQTDPlanner(geometry)`` loads the model once (not planning time): ``models/cqtd`` of the
+repository by default, or ``$CQTD_MODELS_DIR/cqtd``, or ``CQTDConfig.model_dir``.
+"""
+
+import math
+import os
+import time
+from typing import Any, Dict, List, Literal, Optional, Tuple
+
+import numpy as np
+import torch
+from pydantic import Field
+
+from cqtd.calibration import TeamGeometry
+from cqtd.checking.checker import check_plan
+from cqtd.config import StrictModel
+from cqtd.io.task_file import Task
+from cqtd.learning.checkpoint import Checkpoint, load_checkpoint
+from cqtd.learning.guidance import CostField, CostWeights, trajectory_cost
+from cqtd.learning.schedule import Inpainting, conditional_sample, start_goal_pins
+from cqtd.learning.trajectory import (Channel, LocalFrame, channels_to_states, height_window,
+                                      local_frame)
+from cqtd.planning.base import Plan, PlanResult
+from cqtd.team.constraints import evaluate_states
+from cqtd.team.kinematics import closed_chain_robots
+from cqtd.team.timing import parametrise
+from cqtd.terrain.elevation_map import ElevationMap
+
+#: The shipped model, relative to the repository root.
+DEFAULT_MODEL_DIR = os.path.abspath(os.path.join(
+    os.path.dirname(__file__), "..", "..", "..", "..", "..", "..", "models", "cqtd"))
+
+
+def default_model_dir() -> str:
+    """``$CQTD_MODELS_DIR/cqtd`` when that variable is set, else the repository's models/cqtd."""
+    env = os.environ.get("CQTD_MODELS_DIR")
+    return os.path.join(env, "cqtd") if env else DEFAULT_MODEL_DIR
+
+
+class CQTDConfig(StrictModel):
+    """Sampling, selection, repair and fallback settings of the ``cqtd`` planner."""
+
+    model_dir: Optional[str] = Field(None, description="checkpoint folder; None = the default")
+    candidates: int = Field(8, ge=1, le=1024, description="trajectories sampled per window")
+    inference_steps: int = Field(8, ge=1, le=1000, description="DDIM steps")
+    guidance_steps: int = Field(3, ge=0, le=1000, description="last steps with cost guidance")
+    guidance_scale: float = Field(0.05, ge=0.0, description="normalised units per unit "
+                                                            "gradient, per guided step")
+    guidance_iters: int = Field(2, ge=1, le=100, description="gradient steps per guided step")
+    repair_candidates: int = Field(2, ge=0, le=1024, description="candidates repaired")
+    repair_iters: int = Field(40, ge=0, le=10000, description="gradient steps per repair")
+    repair_step_m: float = Field(0.05, gt=0.0, le=1.0, description="m, Adam step of the repair")
+    smoothness: float = Field(2.0, ge=0.0, description="weight of the repair smoothness term")
+    fallback: Literal["astar", "none"] = Field("astar", description="when nothing is valid")
+    reach_fraction: float = Field(0.8, gt=0.1, le=1.0,
+                                  description="legs reach at most this x window side")
+    route_cell_m: float = Field(0.4, gt=0.05, le=5.0, description="m, coarse route grid")
+    max_legs: int = Field(20, ge=1, le=1000, description="receding-horizon legs at most")
+    seed: int = Field(0, ge=0, description="seeds the sampler (per task: seed + task index)")
+    torch_threads: int = Field(0, ge=0, le=256, description="0 = leave torch's setting")
+
+
+class _Leg:
+    """One window's sampled trajectory: robots' xy [L, 2, 2], headings [L, 2] (map frame)."""
+
+    def __init__(self, xy: np.ndarray, yaw: np.ndarray, source: str) -> None:
+        self.xy, self.yaw, self.source = xy, yaw, source
+
+
+class CQTDPlanner:
+    """The diffusion planner; see the module docstring."""
+
+    name = "cqtd"
+
+    def __init__(self, geometry: TeamGeometry, config: Optional[CQTDConfig] = None,
+                 checkpoint: Optional[Checkpoint] = None, clock=time.perf_counter) -> None:
+        self.geom = geometry
+        self.config = config or CQTDConfig()
+        self.clock = clock
+        if self.config.torch_threads:
+            torch.set_num_threads(self.config.torch_threads)
+        self.ckpt = checkpoint if checkpoint is not None else load_checkpoint(
+            self.config.model_dir or default_model_dir())
+        mc = self.ckpt.config.model
+        self.horizon, self.channels = mc.horizon, mc.channels
+        self.channel_names = list(mc.channel_names)
+        missing = [n for n in ("x", "y", "cos_psi", "sin_psi") if n not in self.channel_names]
+        if missing:
+            raise ValueError("the model's channels %s lack %s" % (self.channel_names, missing))
+        self.window_m = self.ckpt.config.condition.window_m
+        self.weights = CostWeights()
+        self._fallback = None
+
+    # ------------------------------------------------------------------ public
+    def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
+        t0 = self.clock()
+        info = {"candidates": self.config.candidates, "legs": 0}  # type: Dict[str, Any]
+        try:
+            plan, source, msg = self._plan(emap, task, t0, time_budget_s, info)
+        except (ValueError, RuntimeError) as err:  # a map or model problem: say it, never raise
+            plan, source, msg = None, "", "cqtd failed: %s" % err
+        if plan is None and self.config.fallback == "astar":
+            left = time_budget_s - (self.clock() - t0)
+            if left > 0.0:
+                info["fallback"] = "astar"
+                res = self._astar().plan(emap, task, left)
+                if res.success and res.plan is not None:
+                    plan, source = res.plan, "astar"
+                    msg = "no valid diffusion candidate (%s); astar fallback" % msg
+                else:
+                    msg = "%s; astar fallback failed: %s" % (msg, res.message)
+        info["source"] = source
+        elapsed = self.clock() - t0
+        if plan is None:
+            return PlanResult(False, None, elapsed, msg or "no valid plan", info)
+        return PlanResult(True, plan, elapsed, msg if source == "astar" else "", info)
+
+    # ------------------------------------------------------------------ internals
+    def _astar(self):
+        if self._fallback is None:
+            from cqtd.planning.astar import AStarPlanner
+            self._fallback = AStarPlanner(self.geom)
+        return self._fallback
+
+    def _plan(self, emap: ElevationMap, task: Task, t0: float, budget: float,
+              info: Dict[str, Any]) -> Tuple[Optional[Plan], str, str]:
+        field = CostField(emap, self.geom)
+        goals = self._subgoals(emap, field, task)
+        info["legs"] = len(goals)
+        start = np.array(task.start[:3], dtype=np.float64)
+        headings = np.array(task.start_headings, dtype=np.float64)
+        xy_parts, yaw_parts, sources = [], [], []  # type: List[np.ndarray], List[np.ndarray], List[str]
+        gen = torch.Generator().manual_seed(self.config.seed * 100003 + int(task.index))
+        for n, (goal, has_yaw) in enumerate(goals):
+            leg = self._leg(emap, field, task, start, headings, goal, has_yaw, gen, t0, budget,
+                            info)
+            if leg is None:
+                return None, "", "leg %d of %d: no valid candidate" % (n + 1, len(goals))
+            xy_parts.append(leg.xy if n == 0 else leg.xy[1:])
+            yaw_parts.append(leg.yaw if n == 0 else leg.yaw[1:])
+            sources.append(leg.source)
+            end_c = leg.xy[-1].mean(axis=0)
+            d = leg.xy[-1, 1] - leg.xy[-1, 0]
+            start = np.array([end_c[0], end_c[1], math.atan2(d[1], d[0])])
+            headings = leg.yaw[-1]
+        xy, yaw = np.concatenate(xy_parts), np.concatenate(yaw_parts)
+        plan = Plan(parametrise(xy, yaw, self.geom.velocity_limits), xy, yaw)
+        if len(goals) > 1 and not check_plan(emap, self.geom, task, plan).valid:
+            return None, "", "the joined legs are not valid"
+        return plan, "repair" if "repair" in sources else "sample", ""
+
+    def _leg(self, emap, field, task, start, headings, goal, has_yaw, gen, t0, budget, info
+             ) -> Optional[_Leg]:
+        frame = local_frame(start, (goal[0], goal[1], goal[2] if has_yaw else float("nan")))
+        leg_task = _leg_task(task, start, headings, goal, has_yaw)
+        raw = self._sample(emap, field, frame, headings, has_yaw, gen)   # (B, L, C) local
+        plans, cost = self._decode(emap, frame, raw), None
+        best = self._best_valid(emap, leg_task, plans)
+        info["clean_samples"] = info.get("clean_samples", 0) + best[1]
+        if best[0] is not None:
+            return _Leg(best[0].robots_xy, best[0].robot_yaw, "sample")
+        if self.config.repair_candidates == 0 or self.config.repair_iters == 0:
+            return None
+        if self.clock() - t0 > budget:
+            return None
+        with torch.no_grad():
+            cost = trajectory_cost(torch.from_numpy(raw).float(), field, frame, self.weights)
+        order = np.argsort(cost.numpy())[:self.config.repair_candidates]
+        fixed = self._repair(field, frame, raw[order], has_yaw)
+        best = self._best_valid(emap, leg_task, self._decode(emap, frame, fixed))
+        info["clean_repairs"] = info.get("clean_repairs", 0) + best[1]
+        if best[0] is not None:
+            return _Leg(best[0].robots_xy, best[0].robot_yaw, "repair")
+        return None
+
+    def _sample(self, emap, field, frame: LocalFrame, headings, has_yaw: bool,
+                gen: torch.Generator) -> np.ndarray:
+        ck, cfg, b = self.ckpt, self.config, self.config.candidates
+        robots = closed_chain_robots(emap, self.geom, np.array([frame.origin[:2]]),
+                                     np.array([frame.origin[2]]))[0]
+        z_ref = float(np.mean(emap.height_at(robots[:, 0], robots[:, 1])))
+        if not math.isfinite(z_ref):
+            raise ValueError("the terrain under the start is unknown")
+        height = height_window(emap, frame, self.window_m, ck.config.model.map_size,
+                               ck.config.condition.unknown_fill_m, z_ref)
+        goal_local = np.nan_to_num(frame.goal_local, nan=0.0)
+        goal4 = np.array([[goal_local[0], goal_local[1], goal_local[2], float(has_yaw)]])
+        cond = ck.normalizer.normalize_condition(height[None], np.zeros((1, 3)), goal4)
+        cond = {k: torch.from_numpy(v).repeat(b, *([1] * (v.ndim - 1))) for k, v in cond.items()}
+        inpaint = self._inpainting(headings - frame.origin[2], goal4, b)
+        unnorm = ck.normalizer.unnormalize_traj
+
+        def guidance(x0: torch.Tensor) -> torch.Tensor:
+            return trajectory_cost(unnorm(x0), field, frame, self.weights)
+
+        x = conditional_sample(
+            ck.model, cond, (b, self.horizon, self.channels), ck.schedule,
+            steps=cfg.inference_steps, generator=gen, inpaint=inpaint,
+            guidance=guidance if cfg.guidance_steps and cfg.guidance_scale > 0 else None,
+            guidance_scale=cfg.guidance_scale, guidance_steps=cfg.guidance_steps,
+            guidance_iters=cfg.guidance_iters)
+        return np.asarray(unnorm(x).double().numpy())
+
+    def _inpainting(self, local_headings: np.ndarray, goal4: np.ndarray, b: int) -> Inpainting:
+        mask, values = start_goal_pins(np.zeros((b, 3)), np.repeat(goal4, b, axis=0),
+                                       self.horizon, self.channel_names)
+        index = {name: i for i, name in enumerate(self.channel_names)}
+        for r, (c, s) in enumerate((("cos_h1", "sin_h1"), ("cos_h2", "sin_h2"))):
+            if c in index and s in index:
+                mask[:, 0, index[c]] = mask[:, 0, index[s]] = True
+                values[:, 0, index[c]] = math.cos(local_headings[r])
+                values[:, 0, index[s]] = math.sin(local_headings[r])
+        norm = self.ckpt.normalizer.normalize_traj(values)
+        return Inpainting(torch.from_numpy(mask), torch.from_numpy(np.asarray(norm, np.float32)))
+
+    def _decode(self, emap: ElevationMap, frame: LocalFrame, raw: np.ndarray) -> List[Plan]:
+        plans = []
+        for traj in raw:
+            xy, yaw = channels_to_states(frame.to_map(traj), self.geom, emap)
+            if not (np.isfinite(xy).all() and np.isfinite(yaw).all()):
+                continue
+            plans.append(Plan(parametrise(xy, yaw, self.geom.velocity_limits), xy, yaw))
+        return plans
+
+    def _best_valid(self, emap, task: Task, plans: List[Plan]) -> Tuple[Optional[Plan], int]:
+        """The shortest plan the checker accepts, and how many have all their L states valid.
+
+        The states themselves are checked first, in one batch (cheap); only candidates whose
+        states all pass go to ``check_plan`` (every segment sampled), shortest first.
+        """
+        if not plans:
+            return None, 0
+        xy = np.concatenate([p.robots_xy for p in plans])
+        yaw = np.concatenate([p.robot_yaw for p in plans])
+        knots = evaluate_states(emap, self.geom, xy, yaw).violations.reshape(len(plans), -1)
+        clean = [i for i in range(len(plans)) if not knots[i].any()]
+        length = [float(np.linalg.norm(np.diff(plans[i].robots_xy.mean(axis=1), axis=0),
+                                       axis=1).sum()) for i in clean]
+        for _, i in sorted(zip(length, clean)):
+            if check_plan(emap, self.geom, task, plans[i]).valid:
+                return plans[i], len(clean)
+        return None, len(clean)
+
+    def _repair(self, field, frame, raw: np.ndarray, has_yaw: bool) -> np.ndarray:
+        """Adam steps (``repair_step_m`` per element and step) on cost + smoothness, with the
+        pinned start and goal entries held."""
+        cfg = self.config
+        fixed = torch.from_numpy(raw).float()
+        pin = torch.zeros_like(fixed, dtype=torch.bool)
+        pin[:, 0] = True
+        pin[:, -1, [Channel.X, Channel.Y]] = True
+        if has_yaw:
+            pin[:, -1, [Channel.COS_PSI, Channel.SIN_PSI]] = True
+        x = fixed.clone().requires_grad_(True)
+        opt = torch.optim.Adam([x], lr=cfg.repair_step_m)
+        for _ in range(cfg.repair_iters):
+            opt.zero_grad()
+            cost = trajectory_cost(x, field, frame, self.weights)
+            acc = x[:, 2:] - 2.0 * x[:, 1:-1] + x[:, :-2]
+            cost = cost + cfg.smoothness * (acc ** 2).sum((1, 2))
+            cost.sum().backward()
+            opt.step()
+            with torch.no_grad():
+                x.copy_(torch.where(pin, fixed, x))
+        return x.detach().double().numpy()
+
+    def _subgoals(self, emap: ElevationMap, field: CostField, task: Task
+                  ) -> List[Tuple[np.ndarray, bool]]:
+        """(goal (x, y, psi), has_yaw) per leg; one leg when the goal is within reach."""
+        goal = np.array([task.goal[0], task.goal[1],
+                         task.goal[2] if task.goal_has_yaw else 0.0], dtype=np.float64)
+        reach = self.config.reach_fraction * self.window_m
+        start = np.asarray(task.start[:2], dtype=np.float64)
+        if math.hypot(*(goal[:2] - start)) <= reach:
+            return [(goal, bool(task.goal_has_yaw))]
+        route = coarse_route(field, start, goal[:2], self.config.route_cell_m)
+        out, last, run = [], start, 0.0
+        for a, b in zip(route[:-1], route[1:]):
+            run += math.hypot(*(b - a))
+            if run >= reach or math.hypot(*(b - last)) >= reach:
+                out.append((np.array([a[0], a[1], 0.0]), False))
+                last, run = a, math.hypot(*(b - a))
+            if len(out) >= self.config.max_legs - 1:
+                break
+        out.append((goal, bool(task.goal_has_yaw)))
+        return out
+
+
+def _leg_task(task: Task, start, headings, goal, has_yaw: bool) -> Task:
+    """The task of one receding-horizon leg (checked like a whole task)."""
+    return Task(start=tuple(float(v) for v in start[:3]),
+                goal=(float(goal[0]), float(goal[1]),
+                      float(goal[2]) if has_yaw else float("nan")),
+                start_headings=(float(headings[0]), float(headings[1])),
+                index=task.index, scenario=task.scenario)
+
+
+def coarse_route(field: CostField, start: np.ndarray, goal: np.ndarray, cell_m: float
+                 ) -> np.ndarray:
+    """A 2-D route [N, 2] (m, map frame) from start to goal over cells of ``cell_m`` whose
+    robot clearance allows a robot (Dijkstra, 8-connected); the straight line when no route
+    exists."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    clear = field.clearance_m
+    k = max(1, int(round(cell_m / field.resolution)))
+    ny, nx = clear.shape[0] // k, clear.shape[1] // k
+    if ny < 2 or nx < 2:
+        return np.array([start, goal], dtype=np.float64)
+    free = clear[:ny * k, :nx * k].reshape(ny, k, nx, k).max(axis=(1, 3)) >= 0.2
+    res = field.resolution * k
+    origin = field.origin - 0.5 * field.resolution + 0.5 * res
+
+    def cell(p) -> Tuple[int, int]:
+        return (int(np.clip(round((p[1] - origin[1]) / res), 0, ny - 1)),
+                int(np.clip(round((p[0] - origin[0]) / res), 0, nx - 1)))
+    si, gi = cell(start), cell(goal)
+    free[si] = free[gi] = True
+    idx = np.arange(ny * nx).reshape(ny, nx)
+    rows, cols, w = [], [], []
+    for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        i0 = np.arange(ny - di)
+        j0 = np.arange(max(0, -dj), nx - max(0, dj))
+        a = idx[np.ix_(i0, j0)].ravel()
+        b = idx[np.ix_(i0 + di, j0 + dj)].ravel()
+        ok = free.ravel()[a] & free.ravel()[b]
+        rows.append(a[ok])
+        cols.append(b[ok])
+        w.append(np.full(int(ok.sum()), math.hypot(di, dj)))
+    r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
+    graph = coo_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]),
+                                                   np.concatenate([c, r]))),
+                       shape=(ny * nx, ny * nx)).tocsr()
+    dist, pred = dijkstra(graph, indices=int(idx[si]), return_predecessors=True)
+    g = int(idx[gi])
+    if not np.isfinite(dist[g]):
+        return np.array([start, goal], dtype=np.float64)
+    path = [g]
+    while path[-1] != int(idx[si]):
+        path.append(int(pred[path[-1]]))
+    pts = [(origin[0] + (p % nx) * res, origin[1] + (p // nx) * res) for p in reversed(path)]
+    return np.array([tuple(start)] + pts[1:-1] + [tuple(goal)], dtype=np.float64)

@@ -1,0 +1,221 @@
+"""The ``cqtd`` diffusion planner: guidance costs, repair, selection, fallback, receding horizon,
+and loading errors. A tiny seeded model (untrained) stands in where the test is about the
+machinery around the model; the shipped model is exercised by the planner contract test in
+test_planners.py and measured by the benchmark."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from cqtd.calibration import default_geometry
+from cqtd.checking.checker import check_plan
+from cqtd.learning.checkpoint import (CheckpointConfig, CheckpointError, ConditionConfig,
+                                      load_checkpoint, save_checkpoint)
+from cqtd.learning.guidance import CostField, trajectory_cost
+from cqtd.learning.model import ModelConfig, TrajectoryDenoiser
+from cqtd.learning.normalizer import Normalizer
+from cqtd.learning.schedule import ScheduleConfig
+from cqtd.learning.trajectory import CHANNEL_NAMES, local_frame, plan_to_channels
+from cqtd.planning.astar import AStarPlanner
+from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner, coarse_route
+from cqtd.terrain.elevation_map import ElevationMap
+
+from team_maps import build_map, straight_task
+
+GEOM = default_geometry()
+PSI = -0.5 * math.pi  # robots side-by-side facing +x: payload axis along -y
+
+
+def wall_map(size=(8.0, 8.0), gap=None):
+    """A 1 m high wall across x = 4 m (with a gap of ``gap`` m at y = 4 m, if given)."""
+    def terrain(x, y):
+        h = np.zeros_like(x)
+        wall = np.abs(x - 4.0) <= 0.2
+        if gap is not None:
+            wall &= np.abs(y - 4.0) > 0.5 * gap
+        h[wall] = 1.0
+        return h
+    return build_map(size, 0.1, origin=(0.05, 0.05), terrain=terrain)
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    """An untrained, seeded model with a normaliser fitted to 16 m straight runs."""
+    folder = str(tmp_path_factory.mktemp("tiny_cqtd"))
+    torch.manual_seed(0)
+    mc = ModelConfig(horizon=16, map_size=16, encoder_width=4, map_code_dim=16,
+                     pose_embed_dim=16, step_embed_dim=16, down_dims=[16, 32], n_groups=4)
+    n = 8
+    traj = np.zeros((n, 16, len(CHANNEL_NAMES)), np.float32)
+    traj[:, :, 0] = np.linspace(-1.0, 1.0, 16)[None] * np.linspace(2.0, 8.0, n)[:, None]
+    traj[:, :, 1] = np.linspace(-8.0, 8.0, 16)[None]
+    traj[:, :, 2] = 1.0
+    traj[:, :, 4] = 1.0
+    traj[:, :, 6] = 1.0
+    samples = {"height": np.zeros((n, 2, 16, 16), np.float32), "traj": traj,
+               "start": np.zeros((n, 3), np.float32), "goal": np.zeros((n, 4), np.float32)}
+    norm = Normalizer.fit(samples, list(CHANNEL_NAMES), "minmax")
+    cfg = CheckpointConfig(model=mc, schedule=ScheduleConfig(num_train_steps=20),
+                           condition=ConditionConfig(window_m=16.0))
+    save_checkpoint(folder, TrajectoryDenoiser(mc), cfg, norm, "tiny test model")
+    return folder
+
+
+def expert_channels(emap, task):
+    """The astar plan of ``task`` in the planner's channel layout (L = 64, task frame)."""
+    res = AStarPlanner(GEOM).plan(emap, task, 30.0)
+    assert res.success
+    frame = local_frame(task.start, task.goal)
+    return frame, plan_to_channels(frame.plan_to_local(res.plan), 64).astype(np.float64)
+
+
+# ----------------------------------------------------------------------------- guidance
+
+
+def test_costs_are_zero_in_the_open_and_high_through_a_wall():
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    frame = local_frame(task.start, task.goal)
+    # local frame: x along psi (-y of the map), so the goal lies along local +y
+    line = np.zeros((1, 32, len(CHANNEL_NAMES)))
+    line[0, :, 1] = np.linspace(0.0, 4.0, 32)
+    line[0, :, 2] = 1.0
+    line[0, :, 5] = 1.0  # robots face local +y (map +x)
+    line[0, :, 7] = 1.0
+    x = torch.from_numpy(line).float()
+    open_cost = trajectory_cost(x, CostField(build_map((8.0, 8.0), 0.1, (0.05, 0.05)), GEOM),
+                                frame)
+    wall_cost = trajectory_cost(x, CostField(wall_map(), GEOM), frame)
+    assert float(open_cost) == pytest.approx(0.0, abs=1e-6)
+    assert float(wall_cost) > 1.0
+
+
+def test_cost_field_blocks_unknown_and_off_map_cells():
+    elev = np.zeros((40, 40), np.float32)
+    elev[:, 30:] = np.nan
+    field = CostField(build_map((4.0, 4.0), 0.1, (0.05, 0.05)), GEOM)
+    known = CostField(ElevationMap(elev, 0.1, (0.05, 0.05)), GEOM)
+    x = torch.tensor([1.0, 3.5, -0.5])
+    y = torch.tensor([2.0, 2.0, 2.0])
+    clear = known.sample(known.robot_clearance, x, y)
+    assert float(clear[0]) > 1.0          # well inside the known part
+    assert float(clear[1]) < 0.05         # unknown cells block
+    assert float(field.sample(field.robot_clearance, x, y)[2]) < 0.05  # off the map blocks
+
+
+def rock_map():
+    """A 0.8 m high rock of radius 0.6 m at (4, 4)."""
+    def terrain(x, y):
+        h = np.zeros_like(x)
+        h[np.hypot(x - 4.0, y - 4.0) <= 0.6] = 0.8
+        return h
+    return build_map((8.0, 8.0), 0.1, origin=(0.05, 0.05), terrain=terrain)
+
+
+def test_repair_pushes_a_run_off_a_rock_and_makes_it_valid(tiny_model):
+    emap = rock_map()
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    frame, raw = expert_channels(emap, task)   # astar's detour around the rock
+    noisy = raw.copy()
+    noisy[:, 0] *= 0.7                         # the detour pulled 30 % back onto the rock
+    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model))
+    field = CostField(emap, GEOM)
+    before = planner._decode(emap, frame, noisy[None])[0]
+    assert not check_plan(emap, GEOM, task, before).valid
+    fixed = planner._repair(field, frame, noisy[None], False)
+    after = planner._decode(emap, frame, fixed)[0]
+    check = check_plan(emap, GEOM, task, after)
+    assert check.valid, check.reasons
+    c0 = float(trajectory_cost(torch.from_numpy(noisy[None]).float(), field, frame))
+    c1 = float(trajectory_cost(torch.from_numpy(fixed).float(), field, frame))
+    assert c1 < 0.2 * c0
+
+
+# ----------------------------------------------------------------------------- planning
+
+
+def test_selection_returns_the_shortest_valid_candidate(tiny_model):
+    emap = build_map((8.0, 8.0), 0.1, (0.05, 0.05))
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    frame, raw = expert_channels(emap, task)
+    detour = raw.copy()
+    detour[1:-1, 0] += 0.6 * np.sin(np.linspace(0.0, math.pi, 64))[1:-1]
+    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model))
+    plans = planner._decode(emap, frame, np.stack([detour, raw]))
+    best, clean = planner._best_valid(emap, task, plans)
+    assert clean == 2
+    assert best is plans[1]
+
+
+def test_no_valid_sample_falls_back_to_astar_and_says_so(tiny_model):
+    emap = wall_map(gap=2.0)
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, repair_candidates=0))
+    res = planner.plan(emap, task, 30.0)
+    # an untrained model draws noise: nothing it samples crosses the gate validly
+    assert res.success and res.info["fallback"] == "astar" and res.info["source"] == "astar"
+    assert check_plan(emap, GEOM, task, res.plan).valid
+    assert "astar fallback" in res.message
+
+
+def test_without_fallback_a_failure_is_reported_not_raised(tiny_model):
+    emap = wall_map()  # no gap: nothing crosses
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, fallback="none",
+                                           repair_iters=5))
+    res = planner.plan(emap, task, 5.0)
+    assert not res.success and res.plan is None and "no valid candidate" in res.message
+    assert "fallback" not in res.info
+
+
+def test_sampling_is_seeded_per_task(tiny_model):
+    emap = build_map((8.0, 8.0), 0.1, (0.05, 0.05))
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    cfg = CQTDConfig(model_dir=tiny_model, fallback="none", repair_candidates=0)
+    a = CQTDPlanner(GEOM, cfg)
+    b = CQTDPlanner(GEOM, cfg)
+    ra, rb = a.plan(emap, task, 5.0), b.plan(emap, task, 5.0)
+    assert ra.success == rb.success and ra.info == rb.info
+    if ra.plan is not None:
+        np.testing.assert_array_equal(ra.plan.robots_xy, rb.plan.robots_xy)
+
+
+# ----------------------------------------------------------------------------- receding horizon
+
+
+def test_coarse_route_goes_through_the_gate():
+    emap = wall_map(size=(8.0, 8.0), gap=1.6)
+    route = coarse_route(CostField(emap, GEOM), np.array([2.0, 1.5]), np.array([6.0, 1.5]), 0.4)
+    crossing = [p for p in route if abs(p[0] - 4.0) < 0.3]
+    assert crossing and all(abs(p[1] - 4.0) < 1.0 for p in crossing)
+
+
+def test_far_goals_are_split_into_legs_within_reach(tiny_model):
+    emap = build_map((40.0, 8.0), 0.1, (0.05, 0.05))
+    task = straight_task((2.0, 4.0), (38.0, 4.0), PSI)
+    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model))
+    legs = planner._subgoals(emap, CostField(emap, GEOM), task)
+    reach = planner.config.reach_fraction * planner.window_m
+    points = [np.array(task.start[:2])] + [g[:2] for g, _ in legs]
+    assert len(legs) >= 3
+    assert all(np.hypot(*(b - a)) <= reach + 1e-6 for a, b in zip(points[:-1], points[1:]))
+    assert not any(has for _, has in legs[:-1])     # sub-goals leave the yaw free
+    np.testing.assert_allclose(legs[-1][0][:2], task.goal[:2])
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def test_missing_model_folder_is_a_clear_error(tmp_path):
+    with pytest.raises(CheckpointError, match="no such checkpoint folder"):
+        CQTDPlanner(GEOM, CQTDConfig(model_dir=str(tmp_path / "nothing")))
+
+
+def test_model_without_position_channels_is_refused(tiny_model, tmp_path):
+    ck = load_checkpoint(tiny_model)
+    bad = ck.config.model.model_copy(update={"channel_names": ["a", "b", "c", "d", "e", "f",
+                                                               "g", "h"]})
+    with pytest.raises(ValueError, match="lack"):
+        CQTDPlanner(GEOM, checkpoint=type(ck)(ck.folder, ck.config.model_copy(
+            update={"model": bad}), ck.model, ck.schedule, ck.normalizer, ck.card))
