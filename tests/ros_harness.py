@@ -46,8 +46,10 @@ class RosMaster:
 
     def start_node(self, package: str, script: str, name: str, ns: str = "/",
                    params: Optional[Dict[str, object]] = None,
-                   remaps: Optional[Dict[str, str]] = None) -> subprocess.Popen:
-        """Run a node script with private params (``_key:=value``) and remaps."""
+                   remaps: Optional[Dict[str, str]] = None,
+                   env: Optional[Dict[str, str]] = None) -> subprocess.Popen:
+        """Run a node script with private params (``_key:=value``), remaps and extra
+        environment variables."""
         args = [sys.executable, os.path.join(NODES[package], script), "__name:=" + name,
                 "__ns:=" + ns]
         for k, v in (params or {}).items():
@@ -56,7 +58,8 @@ class RosMaster:
             args.append("%s:=%s" % (k, v))
         log = open(os.path.join(self.log_dir, "%s%s.log" % (ns.strip("/").replace("/", "_"),
                                                            name)), "w")
-        proc = subprocess.Popen(args, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen(args, env=dict(self.env, **(env or {})), stdout=log,
+                                stderr=subprocess.STDOUT,
                                 start_new_session=True)
         self.nodes.append(proc)
         return proc

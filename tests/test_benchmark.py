@@ -104,6 +104,17 @@ def test_without_execution_nothing_runs_and_the_rates_are_nan(geom):
     assert math.isnan(s["execution_success_rate"]) and math.isnan(s["execution_success_rate_all"])
 
 
+def test_execution_of_chosen_planners_only(geom):
+    res = run_benchmark(["astar", FallbackPlanner], geom, SEED, 1, 1, BUDGET_S, 1.0,
+                        config=SMALL, execute_planners=["fallbacky"])
+    by = {r.planner: r for r in res.rows}
+    assert by["astar"].success and by["astar"].executed is None
+    assert by["fallbacky"].success and by["fallbacky"].executed is not None
+    s = summarise(res, BUDGET_S)
+    assert math.isnan(s["astar"]["execution_success_rate"])
+    assert not math.isnan(s["fallbacky"]["execution_success_rate"])
+
+
 def test_no_astar_in_the_run_gives_no_ratios(geom):
     res = run_benchmark([NeverPlanner], geom, SEED, 1, 1, BUDGET_S, 1.0, config=SMALL)
     s = summarise(res, BUDGET_S)["never"]

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import rospy
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Pose2D
 from nav_msgs.msg import Odometry
 
@@ -61,12 +62,13 @@ class Team:
         self.timer.shutdown()
 
 
-def start_planner(ros_master, ns, **overrides):
+def start_planner(ros_master, ns, env=None, **overrides):
     with open(CONFIG) as f:
         params = yaml.safe_load(f)
     params.update(overrides)
     rospy.set_param(ns + "/team/team_planner", params)
-    return ros_master.start_node("cqtd_ros1", "team_planner_node", "team_planner", ns + "/team")
+    return ros_master.start_node("cqtd_ros1", "team_planner_node", "team_planner", ns + "/team",
+                                 env=env)
 
 
 @pytest.fixture
@@ -188,5 +190,34 @@ def test_teleop_hand_back_replans_from_where_the_team_is(ros_master, geom, map_f
         assert new.robot1[0].y == pytest.approx(team.xy[0][1], abs=1e-6)   # from where it is
         client.cancel_goal()
     finally:
+        team.stop()
+        ros_master.stop_node(proc)
+
+
+def test_a_missing_model_is_reported_and_astar_plans_instead(ros_master, geom, map_file,
+                                                             tmp_path):
+    ns = "/t_planner_no_model"
+    xy = mounts_from_payload(np.array([START[:2]]), np.array([START[2]]), 1.2)[0]
+    team = Team(ns, geom, xy, [START[2] + math.pi / 2] * 2)
+    plans = Recorder(ns + "/team/plan", TeamPlan)
+    diags = Recorder("/diagnostics", DiagnosticArray)
+    proc = start_planner(ros_master, ns, env={"CQTD_MODELS_DIR": str(tmp_path / "empty")},
+                         map_file=map_file, planner="cqtd")
+    client = None
+    try:
+        def warned():
+            return any(st.name == "team_planner" and "unavailable" in st.message
+                       and "no such checkpoint folder" in st.message
+                       and st.level == DiagnosticStatus.WARN
+                       for m in diags.msgs for st in m.status)
+        wait_for(warned, 20.0, "the planner's diagnostics naming the missing model")
+        client = _client(ns)
+        client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
+        wait_for(lambda: plans.last is not None, 20.0, "a plan (from astar)")
+        assert plans.last.planner == "astar"
+        assert proc.poll() is None, "the node keeps running"
+    finally:
+        if client is not None:
+            client.cancel_all_goals()
         team.stop()
         ros_master.stop_node(proc)

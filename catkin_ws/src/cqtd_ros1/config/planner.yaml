@@ -2,7 +2,8 @@
 # Loaded into the node's private namespace; every key optional (the defaults below), unknown keys
 # are errors at start-up. SI units.
 
-planner: astar            # planner name: astar (cqtd, rrtstar, dqn later); default astar
+planner: cqtd             # planner name: cqtd, astar, rrtstar or dqn; default cqtd (the diffusion
+                          # planner; a missing model -> astar, reported in diagnostics)
 time_budget: 10.0         # s per planning call when the goal gives none; default 10, range (0, 600]
 replan_deviation: 0.5     # m: replan when a robot is this far from its reference; default 0.5, range (0, 5]
 replan_cooldown: 3.0      # s: least time between replans; default 3, range [0, 60]

@@ -4,7 +4,7 @@
   <arg name="task_file"/>                          <!-- required -->
   <arg name="task_index" default="0"/>
   <arg name="calibration_dir" default="$(find cqtd_ros1)/../../../calibration"/>
-  <arg name="planner" default="astar"/>
+  <arg name="planner" default="cqtd"/>
   <arg name="record" default="true"/>
   <arg name="log_dir" default="$(env HOME)/cqtd_trials"/>
   <arg name="trial_id" default=""/>

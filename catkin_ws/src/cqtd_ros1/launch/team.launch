@@ -4,7 +4,7 @@
   <arg name="calibration_dir" default="$(find cqtd_ros1)/../../../calibration"/>
   <arg name="map_file" default=""/>               <!-- SPEC 3 file; "" = the GridMap topic -->
   <arg name="map_topic" default="/elevation_map"/>
-  <arg name="planner" default="astar"/>
+  <arg name="planner" default="cqtd"/>
   <arg name="record" default="true"/>             <!-- log the trial: bag + metadata -->
   <arg name="log_dir" default="$(env HOME)/cqtd_trials"/>
   <arg name="trial_id" default=""/>               <!-- "" = trial_<UTC time> -->

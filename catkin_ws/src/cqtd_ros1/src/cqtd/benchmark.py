@@ -70,6 +70,7 @@ class BenchmarkResult:
     machine: str = ""
     workers: int = 1
     executed: bool = False   # the valid plans were run closed-loop
+    execute_planners: Optional[List[str]] = None  # ... of these planners only (None: all)
 
 
 def machine_description() -> str:
@@ -113,6 +114,7 @@ class _Setup:
     config: Optional[TerrainConfig]
     execute: bool
     execution: Optional["ExecutionConfig"]
+    execute_planners: Optional[Sequence[str]] = None
 
 
 class _Runner:
@@ -130,7 +132,9 @@ class _Runner:
         out: List[Row] = []
         for task in tasks:
             rows = [_run_one(p, emap, s.geom, task, s.time_budget_s, seed,
-                             s.execution if s.execute else None) for p in self.planners]
+                             s.execution if s.execute and (s.execute_planners is None
+                                                           or p.name in s.execute_planners)
+                             else None) for p in self.planners]
             if any(r.success for r in rows):
                 verdict = "yes"
             elif self.reference is None:
@@ -166,12 +170,13 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
                   n_maps: int, tasks_per_map: int, time_budget_s: float,
                   feasibility_budget_s: float, reference: Optional[PlannerSpec] = None,
                   config: Optional[TerrainConfig] = None, progress=None, execute: bool = True,
-                  execution: Optional["ExecutionConfig"] = None, workers: int = 1
-                  ) -> BenchmarkResult:
+                  execution: Optional["ExecutionConfig"] = None, workers: int = 1,
+                  execute_planners: Optional[Sequence[str]] = None) -> BenchmarkResult:
     """Generate ``n_maps`` x ``tasks_per_map`` tasks from ``first_seed`` and run every planner
     on each, interleaved. ``reference`` (an ``astar``) settles the feasibility of tasks no
     planner solved, with ``feasibility_budget_s``. ``execute``: run every valid plan
-    closed-loop (``execution`` settings; the seed from ``execution_seed``). ``workers`` > 1:
+    closed-loop (``execution`` settings; the seed from ``execution_seed``), or only those of
+    the planners named in ``execute_planners`` when given. ``workers`` > 1:
     a pool of processes, one map at a time each; planners must then be names or picklable
     factories. ``progress`` (a tqdm-like ``update(n)``) counts tasks.
 
@@ -192,10 +197,12 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
 
         execution = ExecutionConfig()
     setup = _Setup(list(planners), reference, geom, tasks_per_map, time_budget_s,
-                   feasibility_budget_s, config, execute, execution)
+                   feasibility_budget_s, config, execute, execution,
+                   None if execute_planners is None else list(execute_planners))
     seeds = list(range(first_seed, first_seed + n_maps))
     result = BenchmarkResult(machine=machine_description(), workers=min(workers, max(n_maps, 1)),
-                             executed=execute)
+                             executed=execute,
+                             execute_planners=setup.execute_planners if execute else None)
     if result.workers <= 1:
         runner = _Runner(setup)
         for seed in seeds:
@@ -296,6 +303,8 @@ def summarise(result: BenchmarkResult, time_budget_s: float) -> Dict[str, Dict[s
         feasible = [r for r in rows if r.feasible == "yes"]
         times = [r.planning_time_s for r in ok]
         executed = len([r for r in ok if r.executed])
+        run_here = result.executed and (result.execute_planners is None
+                                        or name in result.execute_planners)
         nan = float("nan")
         s: Dict[str, Any] = {
             "tasks": len(rows), "feasible": len(feasible), "solved": len(ok),
@@ -311,9 +320,8 @@ def summarise(result: BenchmarkResult, time_budget_s: float) -> Dict[str, Dict[s
             "path_length_mean_m": (statistics.mean(r.path_length_m for r in ok) if ok
                                    else float("nan")),
             "executed": executed,
-            "execution_success_rate": executed / len(ok) if result.executed and ok else nan,
-            "execution_success_rate_all": executed / len(rows) if result.executed and rows
-            else nan,
+            "execution_success_rate": executed / len(ok) if run_here and ok else nan,
+            "execution_success_rate_all": executed / len(rows) if run_here and rows else nan,
             "fallback_count": len([r for r in ok if _fallback(r)]),
             "budget_s": time_budget_s,
         }
@@ -344,7 +352,8 @@ def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict
                         r.execution_message, r.info])
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump({"machine": result.machine, "workers": result.workers,
-                   "executed": result.executed, "command": command, "planners": summary}, f,
+                   "executed": result.executed, "execute_planners": result.execute_planners,
+                   "command": command, "planners": summary}, f,
                   indent=2)
     workers = ("" if result.workers <= 1 else
                "  \nWorkers: %d processes (planning times measured with that many running)"

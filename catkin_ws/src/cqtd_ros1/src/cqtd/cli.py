@@ -129,6 +129,11 @@ def cmd_show(args) -> int:
     return 0
 
 
+def _names(text: str) -> List[str]:
+    """The names of a comma-separated list, stripped, empty ones dropped."""
+    return [n.strip() for n in text.split(",") if n.strip()]
+
+
 def cmd_benchmark(args) -> int:
     from tqdm import tqdm
 
@@ -138,7 +143,7 @@ def cmd_benchmark(args) -> int:
     geom = _geometry(args)
     if args.workers < 1:
         raise CliError("--workers must be at least 1, got %d" % args.workers)
-    names = [n.strip() for n in args.planners.split(",") if n.strip()]
+    names = _names(args.planners)
     if not names:
         raise CliError("--planners: no planner named")
     execution = None if args.no_execute else ExecutionConfig(calibration_dir=args.calibration)
@@ -146,7 +151,8 @@ def cmd_benchmark(args) -> int:
         result = run_benchmark(names, geom, args.first_seed, args.maps, args.tasks_per_map,
                                args.time_budget, args.feasibility_budget, "astar",
                                progress=bar, execute=not args.no_execute, execution=execution,
-                               workers=args.workers)
+                               workers=args.workers,
+                               execute_planners=_names(args.execute_planners) or None)
     summary = summarise(result, args.time_budget)
     command = "cqtd " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("cqtd") else \
         "cqtd benchmark ..."
@@ -187,6 +193,12 @@ def cmd_train(args) -> int:
     from cqtd.learning.train import main as train_main
 
     return int(train_main(args.train_args) or 0)
+
+
+def cmd_train_dqn(args) -> int:
+    from cqtd.learning.dqn_train import main as dqn_main
+
+    return int(dqn_main(args.train_args) or 0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -238,6 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", default="results/benchmark")
     b.add_argument("--workers", type=int, default=1,
                    help="processes, one map at a time each (default 1: in this process)")
+    b.add_argument("--execute-planners", default="",
+                   help="comma-separated planners whose valid plans run closed-loop "
+                        "(default: all)")
     b.add_argument("--no-execute", action="store_true",
                    help="skip the closed-loop execution of the valid plans (SPEC 6)")
     b.set_defaults(func=cmd_benchmark)
@@ -259,6 +274,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("train_args", nargs=argparse.REMAINDER,
                     help="--data DIR --out DIR --steps N --batch B [--resume] ...")
     tr.set_defaults(func=cmd_train)
+    tq = sub.add_parser("train-dqn", help="train the dqn baseline (options: cqtd train-dqn -- -h)",
+                        add_help=False)
+    tq.add_argument("train_args", nargs=argparse.REMAINDER,
+                    help="--out DIR [--env-steps N] [--max-minutes M] [--resume] ...")
+    tq.set_defaults(func=cmd_train_dqn)
     return p
 
 

@@ -48,7 +48,7 @@ class CostWeights:
     payload: float = 1.0
     pitch: float = 1.0
     turn: float = 1.0
-    robot_margin_m: float = 0.2
+    robot_margin_m: float = 0.25
     payload_margin_m: float = 0.04
     pitch_margin_m: float = 0.03
     max_turn_rad: float = math.radians(14.0)

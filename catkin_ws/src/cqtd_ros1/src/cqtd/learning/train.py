@@ -37,8 +37,6 @@ from pydantic import Field, ValidationError
 from cqtd.config import StrictModel
 from cqtd.learning.checkpoint import (Checkpoint, CheckpointConfig, ConditionConfig,
                                       save_checkpoint)
-
-CheckpointLike = Checkpoint
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser, parameter_counts
 from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig
@@ -213,7 +211,7 @@ def _fmt(values: Sequence[float]) -> str:
 def train(config: TrainConfig, train_samples: Dict[str, np.ndarray],
           val_samples: Optional[Dict[str, np.ndarray]], out_dir: str, resume: bool = True,
           progress: bool = True, device=None,
-          closed_loop: Optional[Callable[[CheckpointLike], float]] = None) -> TrainResult:
+          closed_loop: Optional[Callable[[Checkpoint], float]] = None) -> TrainResult:
     """Train (or resume training) up to ``config.steps`` steps; returns what the run did.
 
     samples: {"height" (N, 2, W, W), "start" (N, 3), "goal" (N, 4), "traj" (N, L, C)} raw

@@ -15,7 +15,8 @@ One ``plan`` call:
    chain (Eqs. 2-3 / 10-11, ``trajectory.channels_to_states``), stamps by the minimum-time
    parametrisation under both robots' anisotropic limits (Eqs. 5-6, 9, 12,
    ``team.timing.parametrise``).
-4. **Select** the shortest candidate the SPEC 5 checker accepts.
+4. **Select** the shortest candidate the SPEC 5 checker accepts, preferring one that stays
+   valid with footprints and payload widened by ``margin_m`` (room for tracking error).
 5. **Repair** (bounded): when none is valid, the ``repair_candidates`` lowest-cost ones get
    ``repair_iters`` gradient steps on the same costs plus a smoothness term, endpoints held,
    and are checked again.
@@ -32,6 +33,7 @@ sub-goals) and the legs are joined and re-timed as one plan.
 repository by default, or ``$CQTD_MODELS_DIR/cqtd``, or ``CQTDConfig.model_dir``.
 """
 
+import dataclasses
 import math
 import os
 import time
@@ -82,7 +84,12 @@ class CQTDConfig(StrictModel):
     repair_step_m: float = Field(0.05, gt=0.0, le=1.0, description="m, Adam step of the repair")
     smoothness: float = Field(2.0, ge=0.0, description="weight of the repair smoothness term")
     fallback: Literal["astar", "none"] = Field("astar", description="when nothing is valid")
-    reach_fraction: float = Field(0.8, gt=0.1, le=1.0,
+    margin_m: float = Field(0.06, ge=0.0, le=0.5,
+                            description="m added to footprints and payload width when "
+                                        "preferring candidates with room for tracking error")
+    margin_checks: int = Field(3, ge=0, le=1024,
+                               description="valid candidates checked with the margin at most")
+    reach_fraction: float = Field(0.9, gt=0.1, le=1.0,
                                   description="legs reach at most this x window side")
     route_cell_m: float = Field(0.4, gt=0.05, le=5.0, description="m, coarse route grid")
     max_legs: int = Field(20, ge=1, le=1000, description="receding-horizon legs at most")
@@ -119,6 +126,8 @@ class CQTDPlanner:
             raise ValueError("the model's channels %s lack %s" % (self.channel_names, missing))
         self.window_m = self.ckpt.config.condition.window_m
         self.weights = CostWeights()
+        self._wide = widened(geometry, self.config.margin_m) if self.config.margin_m > 0 \
+            else None
         self._fallback = None
 
     # ------------------------------------------------------------------ public
@@ -253,10 +262,13 @@ class CQTDPlanner:
         return plans
 
     def _best_valid(self, emap, task: Task, plans: List[Plan]) -> Tuple[Optional[Plan], int]:
-        """The shortest plan the checker accepts, and how many have all their L states valid.
+        """The plan to return, and how many candidates have all their L states valid.
 
         The states themselves are checked first, in one batch (cheap); only candidates whose
-        states all pass go to ``check_plan`` (every segment sampled), shortest first.
+        states all pass go to ``check_plan`` (every segment sampled), shortest first. Of the
+        valid ones, the shortest that is also valid with footprints and payload widened by
+        ``margin_m`` wins (room for tracking error when the plan is driven); without such a
+        one, the shortest valid.
         """
         if not plans:
             return None, 0
@@ -266,10 +278,19 @@ class CQTDPlanner:
         clean = [i for i in range(len(plans)) if not knots[i].any()]
         length = [float(np.linalg.norm(np.diff(plans[i].robots_xy.mean(axis=1), axis=0),
                                        axis=1).sum()) for i in clean]
+        first_valid = None
+        tried_wide = 0
         for _, i in sorted(zip(length, clean)):
-            if check_plan(emap, self.geom, task, plans[i]).valid:
+            if not check_plan(emap, self.geom, task, plans[i]).valid:
+                continue
+            if first_valid is None:
+                first_valid = plans[i]
+            if self._wide is None or tried_wide >= self.config.margin_checks:
+                break
+            tried_wide += 1
+            if check_plan(emap, self._wide, task, plans[i]).valid:
                 return plans[i], len(clean)
-        return None, len(clean)
+        return first_valid, len(clean)
 
     def _repair(self, field, frame, raw: np.ndarray, has_yaw: bool) -> np.ndarray:
         """Adam steps (``repair_step_m`` per element and step) on cost + smoothness, with the
@@ -314,6 +335,13 @@ class CQTDPlanner:
                 break
         out.append((goal, bool(task.goal_has_yaw)))
         return out
+
+
+def widened(geom: TeamGeometry, margin_m: float) -> TeamGeometry:
+    """``geom`` with robot footprints and the payload ``margin_m`` longer and wider."""
+    return dataclasses.replace(geom, footprint_length=geom.footprint_length + margin_m,
+                               footprint_width=geom.footprint_width + margin_m,
+                               payload_width=geom.payload_width + margin_m)
 
 
 def _leg_task(task: Task, start, headings, goal, has_yaw: bool) -> Task:

@@ -29,7 +29,8 @@ class ExecutiveConfig(StrictModel):
     """Team planner settings (config/planner.yaml)."""
 
 
-    planner: str = Field("astar", min_length=1, description="planner name (cqtd planners)")
+    planner: str = Field("cqtd", min_length=1,
+                         description="planner name (cqtd, astar, rrtstar, dqn)")
     time_budget: float = Field(10.0, gt=0.0, le=600.0, description="s per planning call")
     replan_deviation: float = Field(0.5, gt=0.0, le=5.0,
                                     description="m: replan when a robot is this far off its "
