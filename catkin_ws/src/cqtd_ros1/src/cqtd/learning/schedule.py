@@ -211,7 +211,8 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
                        inpaint: Optional[Callable[[torch.Tensor], torch.Tensor]] = None,
                        guidance: Optional[Callable[[torch.Tensor], torch.Tensor]] = None,
                        guidance_scale: float = 0.1, guidance_steps: int = 3,
-                       eta: Optional[float] = None, guidance_iters: int = 1) -> torch.Tensor:
+                       eta: Optional[float] = None, guidance_iters: int = 1,
+                       guidance_max_step=None) -> torch.Tensor:
     """Draw S_0 ~ p(S | c) by the reverse process, in normalised space.
 
     model: a ``TrajectoryDenoiser`` (``encode``, ``denoise``); cond: {"height": (B, 2, W, W),
@@ -220,7 +221,9 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
     inpaint: x -> x with the known entries overwritten (e.g. an ``Inpainting``), applied before
     every step and to the result; guidance: cost (B,) of the predicted S_0, its gradient
     (times ``guidance_scale``) moves S_0 during the last ``guidance_steps`` steps,
-    ``guidance_iters`` times per step (the known entries re-pinned after each move).
+    ``guidance_iters`` times per step (the known entries re-pinned after each move); each
+    move is clamped elementwise to +-``guidance_max_step`` (a float or a (C,) tensor, in
+    normalised units) when given, so a steep cost cannot throw S_0 across the map.
     Returns (B, L, C).
     """
     param = next(model.parameters())
@@ -237,7 +240,12 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
             # cost guidance on the S_0 estimate; eps re-derived so the step moves towards it
             x0 = schedule.predict_x0(eps, k, x)
             for _ in range(guidance_iters):
-                x0 = x0 - guidance_scale * _cost_gradient(guidance, x0)
+                move = guidance_scale * _cost_gradient(guidance, x0)
+                if guidance_max_step is not None:
+                    m = torch.as_tensor(guidance_max_step, dtype=move.dtype,
+                                        device=move.device)
+                    move = torch.maximum(torch.minimum(move, m), -m)
+                x0 = x0 - move
                 if inpaint is not None:
                     x0 = inpaint(x0)
             eps = schedule.eps_from_x0(x0, k, x)

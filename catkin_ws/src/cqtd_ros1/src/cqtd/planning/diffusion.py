@@ -76,8 +76,11 @@ class CQTDConfig(StrictModel):
     candidates: int = Field(8, ge=1, le=1024, description="trajectories sampled per window")
     inference_steps: int = Field(8, ge=1, le=1000, description="DDIM steps")
     guidance_steps: int = Field(3, ge=0, le=1000, description="last steps with cost guidance")
-    guidance_scale: float = Field(0.05, ge=0.0, description="normalised units per unit "
-                                                            "gradient, per guided step")
+    guidance_scale: float = Field(1.0, ge=0.0, description="normalised units per unit "
+                                                           "gradient, per guided move")
+    guidance_max_step_m: float = Field(0.05, gt=0.0, le=1.0,
+                                       description="m (or unit-vector units), largest move "
+                                                   "of one trajectory entry per guided move")
     guidance_iters: int = Field(2, ge=1, le=100, description="gradient steps per guided step")
     repair_candidates: int = Field(2, ge=0, le=1024, description="candidates repaired")
     repair_iters: int = Field(40, ge=0, le=10000, description="gradient steps per repair")
@@ -237,7 +240,9 @@ class CQTDPlanner:
             steps=cfg.inference_steps, generator=gen, inpaint=inpaint,
             guidance=guidance if cfg.guidance_steps and cfg.guidance_scale > 0 else None,
             guidance_scale=cfg.guidance_scale, guidance_steps=cfg.guidance_steps,
-            guidance_iters=cfg.guidance_iters)
+            guidance_iters=cfg.guidance_iters,
+            guidance_max_step=cfg.guidance_max_step_m / torch.tensor(
+                ck.normalizer.traj.scale, dtype=torch.float32))
         return np.asarray(unnorm(x).double().numpy())
 
     def _inpainting(self, local_headings: np.ndarray, goal4: np.ndarray, b: int) -> Inpainting:
