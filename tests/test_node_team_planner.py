@@ -209,7 +209,7 @@ def test_a_missing_model_is_reported_and_astar_plans_instead(ros_master, geom, m
             return any(st.name == "team_planner" and "unavailable" in st.message
                        and "no such checkpoint folder" in st.message
                        and st.level == DiagnosticStatus.WARN
-                       for m in diags.msgs for st in m.status)
+                       for _, m in diags.msgs for st in m.status)
         wait_for(warned, 20.0, "the planner's diagnostics naming the missing model")
         client = _client(ns)
         client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
