@@ -212,7 +212,8 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
                        guidance: Optional[Callable[[torch.Tensor], torch.Tensor]] = None,
                        guidance_scale: float = 0.1, guidance_steps: int = 3,
                        eta: Optional[float] = None, guidance_iters: int = 1,
-                       guidance_max_step=None) -> torch.Tensor:
+                       guidance_max_step=None, x_init: Optional[torch.Tensor] = None,
+                       init_step: Optional[int] = None) -> torch.Tensor:
     """Draw S_0 ~ p(S | c) by the reverse process, in normalised space.
 
     model: a ``TrajectoryDenoiser`` (``encode``, ``denoise``); cond: {"height": (B, 2, W, W),
@@ -224,6 +225,9 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
     ``guidance_iters`` times per step (the known entries re-pinned after each move); each
     move is clamped elementwise to +-``guidance_max_step`` (a float or a (C,) tensor, in
     normalised units) when given, so a steep cost cannot throw S_0 across the map.
+    x_init, init_step: start from S_k = q(S_k | S_0 = x_init) at step ``init_step`` instead of
+    from N(0, I) at the first step (SDEdit-style warm start; only the sampler's steps at or
+    below ``init_step`` are run).
     Returns (B, L, C).
     """
     param = next(model.parameters())
@@ -231,8 +235,14 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
     code = model.encode(cond["height"], cond["start"], cond["goal"])  # c, once
     # p(S_K) = N(0, I)
     x = torch.randn(tuple(shape), generator=generator, device=param.device, dtype=param.dtype)
-    n = len(schedule.timesteps)
-    for i, k in enumerate(schedule.timesteps):
+    timesteps = list(schedule.timesteps)
+    if x_init is not None and init_step is not None:
+        timesteps = [k for k in timesteps if k <= init_step] or timesteps[-1:]
+        k0 = torch.full((x.shape[0],), timesteps[0], dtype=torch.long, device=x.device)
+        x = schedule.add_noise(x_init.to(x.dtype), x, k0)
+        schedule.timesteps = timesteps
+    n = len(timesteps)
+    for i, k in enumerate(timesteps):
         if inpaint is not None:
             x = inpaint(x)  # start/goal pinned (apply_conditioning)
         eps = model.denoise(x, k, code)  # eps_theta(S_k, k | c)

@@ -5,7 +5,9 @@ One ``plan`` call:
 1. **Condition.** The task frame (``trajectory.local_frame``: origin at the start payload
    centre, x along its yaw), the height window H cut from the map exactly as the dataset cut
    it (the checkpoint's ``condition``), the start and the goal in that frame.
-2. **Sample** a batch of ``candidates`` trajectories at once with DDIM
+2. **Sample** a batch of ``candidates`` trajectories with DDIM -- a ``warm_start`` share of them
+   from the coarse 2-D route (below) noised to step ``warm_start_step`` (SDEdit), the rest
+   from pure noise --
    (``schedule.conditional_sample``): the start pose and both start headings, and the goal
    position (and yaw when the goal has one), are pinned by inpainting; during the last
    ``guidance_steps`` steps the S_0 estimate is moved down the gradient of the
@@ -87,6 +89,11 @@ class CQTDConfig(StrictModel):
     repair_step_m: float = Field(0.05, gt=0.0, le=1.0, description="m, Adam step of the repair")
     smoothness: float = Field(2.0, ge=0.0, description="weight of the repair smoothness term")
     fallback: Literal["astar", "none"] = Field("astar", description="when nothing is valid")
+    warm_start: float = Field(0.0, ge=0.0, le=1.0,
+                              description="fraction of the candidates started from the noised "
+                                          "coarse route instead of pure noise")
+    warm_start_step: int = Field(60, ge=0, le=10000,
+                                 description="diffusion step k the warm start enters at")
     margin_m: float = Field(0.06, ge=0.0, le=0.5,
                             description="m added to footprints and payload width when "
                                         "preferring candidates with room for tracking error")
@@ -235,15 +242,56 @@ class CQTDPlanner:
         def guidance(x0: torch.Tensor) -> torch.Tensor:
             return trajectory_cost(unnorm(x0), field, frame, self.weights)
 
-        x = conditional_sample(
-            ck.model, cond, (b, self.horizon, self.channels), ck.schedule,
-            steps=cfg.inference_steps, generator=gen, inpaint=inpaint,
-            guidance=guidance if cfg.guidance_steps and cfg.guidance_scale > 0 else None,
-            guidance_scale=cfg.guidance_scale, guidance_steps=cfg.guidance_steps,
-            guidance_iters=cfg.guidance_iters,
-            guidance_max_step=cfg.guidance_max_step_m / torch.tensor(
-                ck.normalizer.traj.scale, dtype=torch.float32))
+        kwargs = dict(steps=cfg.inference_steps, generator=gen,
+                      guidance=guidance if cfg.guidance_steps and cfg.guidance_scale > 0
+                      else None,
+                      guidance_scale=cfg.guidance_scale, guidance_steps=cfg.guidance_steps,
+                      guidance_iters=cfg.guidance_iters,
+                      guidance_max_step=cfg.guidance_max_step_m / torch.tensor(
+                          ck.normalizer.traj.scale, dtype=torch.float32))
+        n_warm = int(round(cfg.warm_start * b))
+        parts = []
+        if b - n_warm:
+            parts.append(conditional_sample(
+                ck.model, _rows(cond, b - n_warm), (b - n_warm, self.horizon, self.channels),
+                ck.schedule, inpaint=_rows(inpaint, b - n_warm), **kwargs))
+        if n_warm:
+            init = self._route_init(field, frame, headings, goal_local, has_yaw)
+            x_init = torch.from_numpy(np.asarray(ck.normalizer.normalize_traj(init),
+                                                 dtype=np.float32))
+            parts.append(conditional_sample(
+                ck.model, _rows(cond, n_warm), (n_warm, self.horizon, self.channels),
+                ck.schedule, inpaint=_rows(inpaint, n_warm),
+                x_init=x_init[None].expand(n_warm, -1, -1),
+                init_step=cfg.warm_start_step, **kwargs))
+        x = torch.cat(parts)
         return np.asarray(unnorm(x).double().numpy())
+
+    def _route_init(self, field, frame: LocalFrame, headings, goal_local, has_yaw: bool
+                    ) -> np.ndarray:
+        """A raw (L, C) trajectory along the coarse route to the goal (task frame): positions
+        uniform in arc length, payload yaw from the start's to the goal's (or kept), headings
+        the start headings."""
+        start_xy = np.array(frame.origin[:2])
+        goal_xy = frame.xy_to_map(np.array(goal_local[:2]))
+        route = frame.xy_to_local(coarse_route(field, start_xy, goal_xy,
+                                               self.config.route_cell_m))
+        seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        q = np.linspace(0.0, s[-1], self.horizon)
+        out = np.zeros((self.horizon, self.channels))
+        names = {n: i for i, n in enumerate(self.channel_names)}
+        out[:, names["x"]] = np.interp(q, s, route[:, 0])
+        out[:, names["y"]] = np.interp(q, s, route[:, 1])
+        psi = np.linspace(0.0, float(goal_local[2]) if has_yaw else 0.0, self.horizon)
+        local_h = np.asarray(headings, dtype=np.float64) - frame.origin[2]
+        values = {"cos_psi": np.cos(psi), "sin_psi": np.sin(psi),
+                  "cos_h1": np.cos(local_h[0]), "sin_h1": np.sin(local_h[0]),
+                  "cos_h2": np.cos(local_h[1]), "sin_h2": np.sin(local_h[1])}
+        for name, v in values.items():
+            if name in names:
+                out[:, names[name]] = v
+        return out
 
     def _inpainting(self, local_headings: np.ndarray, goal4: np.ndarray, b: int) -> Inpainting:
         mask, values = start_goal_pins(np.zeros((b, 3)), np.repeat(goal4, b, axis=0),
@@ -340,6 +388,15 @@ class CQTDPlanner:
                 break
         out.append((goal, bool(task.goal_has_yaw)))
         return out
+
+
+def _rows(value, n: int):
+    """The first ``n`` rows of a batch: a condition dict, an ``Inpainting``, or a tensor."""
+    if isinstance(value, dict):
+        return {k: v[:n] for k, v in value.items()}
+    if isinstance(value, Inpainting):
+        return Inpainting(value.mask[:n], value.values[:n])
+    return value[:n]
 
 
 def widened(geom: TeamGeometry, margin_m: float) -> TeamGeometry:
