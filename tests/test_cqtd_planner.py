@@ -151,12 +151,24 @@ def test_selection_returns_the_shortest_valid_candidate(tiny_model):
 def test_no_valid_sample_falls_back_to_astar_and_says_so(tiny_model):
     emap = wall_map(gap=2.0)
     task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
-    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, repair_candidates=0))
+    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, repair_candidates=0,
+                                           route_candidate=False))
     res = planner.plan(emap, task, 30.0)
     # an untrained model draws noise: nothing it samples crosses the gate validly
     assert res.success and res.info["fallback"] == "astar" and res.info["source"] == "astar"
     assert check_plan(emap, GEOM, task, res.plan).valid
     assert "astar fallback" in res.message
+
+
+def test_the_coarse_route_is_a_candidate_and_named_when_it_wins(tiny_model):
+    emap = build_map((8.0, 8.0), 0.1, (0.05, 0.05))
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, fallback="none"))
+    res = planner.plan(emap, task, 10.0)
+    # the untrained model's samples wander; the straight route is valid and shortest
+    assert res.success and res.info["source"] == "route"
+    check = check_plan(emap, GEOM, task, res.plan)
+    assert check.valid and check.path_length_m < 4.2
 
 
 def test_without_fallback_a_failure_is_reported_not_raised(tiny_model):

@@ -451,6 +451,8 @@ def _dataset_condition(data_dir: str) -> Dict[str, float]:
     from cqtd.learning.dataset import MANIFEST_NAME
 
     path = os.path.join(data_dir, MANIFEST_NAME)
+    if not os.path.isfile(path):
+        return {}  # samples from elsewhere: the default window
     try:
         with open(path) as f:
             cfg = json.load(f)["config"]
@@ -511,7 +513,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             raise TrainError("%s holds a training state; pass --resume or choose another --out"
                              % args.out)
         check = None
-        if config.closed_loop_every and val_samples is not None:
+        if (config.closed_loop_every and val_samples is not None
+                and os.path.isfile(os.path.join(args.data, "manifest.json"))):
             check = _closed_loop_check(args.data, config.closed_loop_tasks)
         result = train(config, train_samples, val_samples, args.out, resume=args.resume,
                        progress=not args.no_progress, device=args.device, closed_loop=check)

@@ -17,14 +17,16 @@ One ``plan`` call:
    chain (Eqs. 2-3 / 10-11, ``trajectory.channels_to_states``), stamps by the minimum-time
    parametrisation under both robots' anisotropic limits (Eqs. 5-6, 9, 12,
    ``team.timing.parametrise``).
-4. **Select** the shortest candidate the SPEC 5 checker accepts, preferring one that stays
+4. **Select** the shortest candidate the SPEC 5 checker accepts -- the samples and, with
+   ``route_candidate``, the coarse route itself (``info["source"] = "route"`` when it wins) --
+   preferring one that stays
    valid with footprints and payload widened by ``margin_m`` (room for tracking error).
 5. **Repair** (bounded): when none is valid, the ``repair_candidates`` lowest-cost ones get
    ``repair_iters`` gradient steps on the same costs plus a smoothness term, endpoints held,
    and are checked again.
 6. **Fallback**: still nothing valid -> ``astar`` with the remaining budget; the result's
    ``info["fallback"]`` says so (``"astar"``), and ``info["source"]`` names what produced the
-   returned plan (``"sample"``, ``"repair"`` or ``"astar"``).
+   returned plan (``"sample"``, ``"route"``, ``"repair"`` or ``"astar"``).
 
 Goals farther than the window reaches are planned **receding-horizon**: a coarse 2-D route
 (Dijkstra over the robot-clearance field at ``route_cell_m``) gives sub-goals at most
@@ -94,6 +96,9 @@ class CQTDConfig(StrictModel):
                                           "coarse route instead of pure noise")
     warm_start_step: int = Field(60, ge=0, le=10000,
                                  description="diffusion step k the warm start enters at")
+    route_candidate: bool = Field(True, description="also check the coarse 2-D route itself "
+                                                    "(straight where nothing is in the way) "
+                                                    "as a candidate; chosen: source 'route'")
     margin_m: float = Field(0.06, ge=0.0, le=0.5,
                             description="m added to footprints and payload width when "
                                         "preferring candidates with room for tracking error")
@@ -196,18 +201,26 @@ class CQTDPlanner:
         plan = Plan(parametrise(xy, yaw, self.geom.velocity_limits), xy, yaw)
         if len(goals) > 1 and not check_plan(emap, self.geom, task, plan).valid:
             return None, "", "the joined legs are not valid"
-        return plan, "repair" if "repair" in sources else "sample", ""
+        for worst in ("repair", "route"):  # what the returned plan owes the least to the model
+            if worst in sources:
+                return plan, worst, ""
+        return plan, "sample", ""
 
     def _leg(self, emap, field, task, start, headings, goal, has_yaw, gen, t0, budget, info
              ) -> Optional[_Leg]:
         frame = local_frame(start, (goal[0], goal[1], goal[2] if has_yaw else float("nan")))
         leg_task = _leg_task(task, start, headings, goal, has_yaw)
         raw = self._sample(emap, field, frame, headings, has_yaw, gen)   # (B, L, C) local
-        plans, cost = self._decode(emap, frame, raw), None
-        best = self._best_valid(emap, leg_task, plans)
+        plans, route = self._decode(emap, frame, raw), []  # type: List[Plan], List[Plan]
+        if self.config.route_candidate:
+            goal_local = np.nan_to_num(frame.goal_local, nan=0.0)
+            route = self._decode(emap, frame, self._route_init(
+                field, frame, headings, goal_local, has_yaw)[None])
+        best = self._best_valid(emap, leg_task, plans + route)
         info["clean_samples"] = info.get("clean_samples", 0) + best[1]
         if best[0] is not None:
-            return _Leg(best[0].robots_xy, best[0].robot_yaw, "sample")
+            source = "route" if route and best[0] is route[0] else "sample"
+            return _Leg(best[0].robots_xy, best[0].robot_yaw, source)
         if self.config.repair_candidates == 0 or self.config.repair_iters == 0:
             return None
         if self.clock() - t0 > budget:
