@@ -21,6 +21,7 @@ import torch
 from pydantic import Field, ValidationError
 
 from cqtd.config import StrictModel
+from cqtd.io.atomic import write_text_atomic
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser
 from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig
@@ -68,13 +69,6 @@ class Checkpoint:
     card: str
 
 
-def _write_atomic(path: str, text: str) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def save_checkpoint(folder: str, model: torch.nn.Module, config: CheckpointConfig,
                     normalizer: Normalizer, card: str = "") -> None:
     """Write the checkpoint folder (created if needed); each file is replaced atomically."""
@@ -86,9 +80,9 @@ def save_checkpoint(folder: str, model: torch.nn.Module, config: CheckpointConfi
     tmp = os.path.join(folder, MODEL_FILE + ".tmp")
     torch.save(state, tmp)
     os.replace(tmp, os.path.join(folder, MODEL_FILE))
-    _write_atomic(os.path.join(folder, CONFIG_FILE), config.model_dump_json(indent=2) + "\n")
+    write_text_atomic(os.path.join(folder, CONFIG_FILE), config.model_dump_json(indent=2) + "\n")
     normalizer.save(os.path.join(folder, NORMALIZER_FILE))
-    _write_atomic(os.path.join(folder, CARD_FILE), card)
+    write_text_atomic(os.path.join(folder, CARD_FILE), card)
 
 
 def read_config(folder: str) -> CheckpointConfig:

@@ -14,11 +14,12 @@ planner can use it without the training code.
 
 import json
 import math
-import os
 from dataclasses import dataclass
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 import numpy as np
+
+from cqtd.io.atomic import write_text_atomic
 
 #: Bumped when the JSON layout changes.
 FORMAT = "cqtd-normalizer/1"
@@ -173,11 +174,7 @@ class Normalizer:
 
     def save(self, path: str) -> None:
         """Write JSON atomically (a temporary file, then rename)."""
-        tmp = path + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(self.to_dict(), f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
+        write_text_atomic(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str) -> "Normalizer":

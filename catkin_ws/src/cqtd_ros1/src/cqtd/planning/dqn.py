@@ -55,6 +55,7 @@ from cqtd.angles import angle_diff, wrap_angle
 from cqtd.calibration import TeamGeometry
 from cqtd.checking.checker import check_plan
 from cqtd.config import StrictModel
+from cqtd.io.atomic import write_text_atomic
 from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan, PlanResult
 from cqtd.team.constraints import (check_segments, describe, evaluate_states,
@@ -369,13 +370,6 @@ def default_model_dir() -> str:
     return os.path.join(root, "dqn") if root else os.path.join(REPO_ROOT, "models", "dqn")
 
 
-def _write_atomic(path: str, text: str) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def save_model(folder: str, net: nn.Module, config: DQNConfig, card: str = "") -> None:
     """Write a DQN model folder (created if needed); each file is replaced atomically."""
     if config.format != FORMAT:
@@ -385,8 +379,8 @@ def save_model(folder: str, net: nn.Module, config: DQNConfig, card: str = "") -
     tmp = os.path.join(folder, MODEL_FILE + ".tmp")
     torch.save({k: v.detach().cpu() for k, v in net.state_dict().items()}, tmp)
     os.replace(tmp, os.path.join(folder, MODEL_FILE))
-    _write_atomic(os.path.join(folder, CONFIG_FILE), config.model_dump_json(indent=2) + "\n")
-    _write_atomic(os.path.join(folder, CARD_FILE), card)
+    write_text_atomic(os.path.join(folder, CONFIG_FILE), config.model_dump_json(indent=2) + "\n")
+    write_text_atomic(os.path.join(folder, CARD_FILE), card)
 
 
 def read_config(folder: str) -> DQNConfig:
