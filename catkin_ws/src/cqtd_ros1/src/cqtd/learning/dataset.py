@@ -56,7 +56,7 @@ from pydantic import Field, model_validator
 from cqtd.benchmark import TEST_FIRST_SEED
 from cqtd.config import StrictModel
 from cqtd.learning.trajectory import (CHANNEL_NAMES, N_CHANNELS, height_window, local_frame,
-                                      plan_to_channels)
+                                      plan_to_channels, start_reference_z)
 
 #: Map seeds from here up are the held-out test split (the benchmark's default first seed).
 #: Format tag of ``manifest.json``.
@@ -174,7 +174,6 @@ def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], D
     from cqtd.calibration import DEFAULT_CALIBRATION_DIR, TeamGeometry
     from cqtd.checking.checker import check_plan
     from cqtd.planning.astar import AStarPlanner
-    from cqtd.team.kinematics import closed_chain_robots
     from cqtd.terrain.generator import TerrainGenerationError, generate_tasks
 
     t0 = time.perf_counter()
@@ -201,9 +200,7 @@ def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], D
             continue
         stats["valid"] += 1
         frame = local_frame(task.start, task.goal)
-        robots = closed_chain_robots(emap, geom, np.array([task.start[:2]]),
-                                     np.array([task.start[2]]))[0]
-        z_ref = float(np.mean(emap.height_at(robots[:, 0], robots[:, 1])))
+        z_ref = start_reference_z(emap, geom, frame)
         goal_local = frame.goal_local
         rows.append({
             "height_map": height_window(emap, frame, cfg.window_m, cfg.window_cells,

@@ -222,6 +222,14 @@ def window_cell_centers(frame: LocalFrame, window_m: float, cells: int) -> np.nd
     return frame.xy_to_map(np.stack([gx, gy], axis=-1))
 
 
+def start_reference_z(emap: ElevationMap, geom: TeamGeometry, frame: LocalFrame) -> float:
+    """z_ref of a task: the mean terrain height under both robots at the start (the closed
+    chain at the frame's origin pose); NaN where unknown. Heights in H are relative to it."""
+    robots = closed_chain_robots(emap, geom, np.array([frame.origin[:2]]),
+                                 np.array([frame.origin[2]]))[0]
+    return float(np.mean(emap.height_at(robots[:, 0], robots[:, 1])))
+
+
 def height_window(emap: ElevationMap, frame: LocalFrame, window_m: float, cells: int,
                   unknown_fill_m: float, reference_z: float) -> np.ndarray:
     """The height-map condition H: float32 [2, cells, cells] on the task frame's window.

@@ -55,10 +55,9 @@ from cqtd.learning.checkpoint import Checkpoint, load_checkpoint
 from cqtd.learning.guidance import CostField, CostWeights, trajectory_cost
 from cqtd.learning.schedule import Inpainting, conditional_sample, start_goal_pins
 from cqtd.learning.trajectory import (Channel, LocalFrame, channels_to_states, height_window,
-                                      local_frame)
+                                      local_frame, start_reference_z)
 from cqtd.planning.base import Plan, PlanResult
 from cqtd.team.constraints import evaluate_states
-from cqtd.team.kinematics import closed_chain_robots
 from cqtd.team.timing import parametrise
 from cqtd.terrain.elevation_map import ElevationMap
 
@@ -238,9 +237,7 @@ class CQTDPlanner:
     def _sample(self, emap, field, frame: LocalFrame, headings, has_yaw: bool,
                 gen: torch.Generator) -> np.ndarray:
         ck, cfg, b = self.ckpt, self.config, self.config.candidates
-        robots = closed_chain_robots(emap, self.geom, np.array([frame.origin[:2]]),
-                                     np.array([frame.origin[2]]))[0]
-        z_ref = float(np.mean(emap.height_at(robots[:, 0], robots[:, 1])))
+        z_ref = start_reference_z(emap, self.geom, frame)
         if not math.isfinite(z_ref):
             raise ValueError("the terrain under the start is unknown")
         height = height_window(emap, frame, self.window_m, ck.config.model.map_size,
