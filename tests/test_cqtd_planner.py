@@ -19,7 +19,7 @@ from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import ScheduleConfig
 from cqtd.learning.trajectory import CHANNEL_NAMES, local_frame, plan_to_channels
 from cqtd.planning.astar import AStarPlanner
-from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner, coarse_route
+from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner, coarse_route, widened
 from cqtd.terrain.elevation_map import ElevationMap
 
 from team_maps import build_map, straight_task
@@ -158,6 +158,20 @@ def test_no_valid_sample_falls_back_to_astar_and_says_so(tiny_model):
     assert res.success and res.info["fallback"] == "astar" and res.info["source"] == "astar"
     assert check_plan(emap, GEOM, task, res.plan).valid
     assert "astar fallback" in res.message
+
+
+def test_the_fallback_plans_with_the_margin_first(tiny_model):
+    emap = wall_map(gap=2.0)
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    cfg = CQTDConfig(model_dir=tiny_model, repair_candidates=0, route_candidate=False)
+    res = CQTDPlanner(GEOM, cfg).plan(emap, task, 30.0)
+    assert res.success and res.info["source"] == "astar" and res.info["fallback_margin"]
+    # valid for the true team, and with room for tracking error around it
+    assert check_plan(emap, GEOM, task, res.plan).valid
+    assert check_plan(emap, widened(GEOM, cfg.margin_m), task, res.plan).valid
+    # without a margin the search is the plain astar's
+    plain = CQTDPlanner(GEOM, cfg.model_copy(update={"margin_m": 0.0})).plan(emap, task, 30.0)
+    assert plain.success and plain.info["fallback_margin"] is False
 
 
 def test_the_coarse_route_is_a_candidate_and_named_when_it_wins(tiny_model):

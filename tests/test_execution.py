@@ -14,6 +14,7 @@ from cqtd.execution import ExecutionConfig, ExecutionResult, execute_plan, robot
 from cqtd.planning.astar import AStarPlanner
 from cqtd.planning.base import Plan
 from cqtd.team.timing import parametrise
+from cqtd.tracking.progress import ProgressConfig
 
 from team_maps import build_map, straight_task
 
@@ -61,8 +62,10 @@ def test_a_valid_astar_plan_executes_successfully(geom, astar_plan):
     assert r.reached and r.finished and not r.collided and not r.stopped
     assert r.max_mount_error_m <= 0.05
     assert r.goal_error_m <= 0.20
-    # The team finished in about the plan's time (not held up by the clock or SLOW).
-    assert astar_plan.duration <= r.duration_s <= astar_plan.duration + 3.0
+    # The team finished in about the plan's time at the clock's rate on schedule (not held
+    # up by the clock or SLOW).
+    scheduled = astar_plan.duration / ProgressConfig().max_rate
+    assert scheduled <= r.duration_s <= scheduled + 3.0
     assert r.message == ""
 
 

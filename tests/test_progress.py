@@ -18,13 +18,25 @@ REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 
 
 def test_rate_law_and_integration():
-    c = ProgressClock(ProgressConfig(lag_ok=0.1, lag_stop=0.3, max_step=1.0))
+    c = ProgressClock(ProgressConfig(lag_ok=0.1, lag_stop=0.3, max_step=1.0, max_rate=1.0))
     c.reset(0.0, 10.0)
     assert c.update(1.0, 0.0) == pytest.approx(1.0)          # on schedule: rate 1
     assert c.update(2.0, 0.2) == pytest.approx(1.5)          # half-way between ok and stop
     assert c.rate == pytest.approx(0.5)
     assert c.update(3.0, 0.5) == pytest.approx(1.5)          # lagging beyond lag_stop: held
     assert c.update(4.0, float("nan")) == pytest.approx(1.5)  # unknown lag holds too
+
+
+def test_max_rate_scales_the_whole_rate_law():
+    c = ProgressClock(ProgressConfig(lag_ok=0.1, lag_stop=0.3, max_step=1.0, max_rate=0.7))
+    c.reset(0.0, 10.0)
+    assert c.update(1.0, 0.0) == pytest.approx(0.7)          # on schedule: max_rate
+    assert c.update(2.0, 0.2) == pytest.approx(1.05)         # half-way: half of max_rate
+    assert c.rate == pytest.approx(0.35)
+    with pytest.raises(ValueError):
+        ProgressConfig(max_rate=0.0)
+    with pytest.raises(ValueError):
+        ProgressConfig(max_rate=1.2)
 
 
 def test_clock_never_passes_the_end_and_needs_the_robots_there():
@@ -38,7 +50,7 @@ def test_clock_never_passes_the_end_and_needs_the_robots_there():
 
 
 def test_hold_and_a_long_stall_do_not_jump():
-    c = ProgressClock(ProgressConfig(max_step=0.2))
+    c = ProgressClock(ProgressConfig(max_step=0.2, max_rate=1.0))
     c.reset(0.0, 100.0)
     c.hold(50.0)
     assert c.t_ref == 0.0
@@ -69,7 +81,7 @@ def test_executive_plans_from_the_team_pose_and_asks_to_replan_when_strayed(geom
     assert res.success and ex.plan is not None
     assert payload_pose(ex.plan.robots_xy[0]) == pytest.approx((2.0, 4.0, math.pi / 2))
     on_track = ex.step(0.5, ex.plan.robots_xy[0])
-    assert on_track.replan == "" and on_track.rate == 1.0
+    assert on_track.replan == "" and on_track.rate == pytest.approx(ProgressConfig().max_rate)
     strayed = ex.step(1.0, ex.plan.robots_xy[0] + np.array([0.0, 1.0]))
     assert "strayed" in strayed.replan and strayed.rate == 0.0
     assert not strayed.done

@@ -11,8 +11,10 @@ max_replans: 10           # replans per goal; default 10, range [0, 1000]
 goal_tolerance: 0.2       # m: the payload centre this close to the goal ends the goal; default 0.2, range (0, 1]
 goal_yaw_tolerance_deg: 15.0  # deg: and its yaw this close, when the goal has one; default 15, range (0, 180]
 
-# The shared progress clock: full speed while both robots lag less than lag_ok, held at lag_stop.
+# The shared progress clock: max_rate while both robots lag less than lag_ok, held at lag_stop.
 progress:
+  max_rate: 0.7           # plan seconds per second on schedule; plans are timed at the velocity
+                          # limits, so < 1 leaves the trackers' feedback room; default 0.7, range (0, 1]
   lag_ok: 0.04            # m; default 0.04, range (0, 2]
   lag_stop: 0.12          # m; default 0.12, range (0, 5], > lag_ok; below safety's tracking_error_slow
   goal_tolerance: 0.08    # m: each robot this close to its last planned pose ends the plan; default 0.08

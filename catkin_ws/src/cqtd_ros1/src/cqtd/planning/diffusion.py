@@ -24,9 +24,14 @@ One ``plan`` call:
 5. **Repair** (bounded): when none is valid, the ``repair_candidates`` lowest-cost ones get
    ``repair_iters`` gradient steps on the same costs plus a smoothness term, endpoints held,
    and are checked again.
-6. **Fallback**: still nothing valid -> ``astar`` with the remaining budget; the result's
-   ``info["fallback"]`` says so (``"astar"``), and ``info["source"]`` names what produced the
-   returned plan (``"sample"``, ``"route"``, ``"repair"`` or ``"astar"``).
+6. **Fallback**: still nothing valid -> ``astar`` with the remaining budget, first on the
+   geometry widened by ``margin_m`` (at most ``fallback_margin_share`` of what is left; its
+   plan is still checked with the true geometry), then on the true one; the result's
+   ``info["fallback"]`` says so (``"astar"``, with ``info["fallback_margin"]`` true when the
+   widened search found it), and ``info["source"]`` names what produced the returned plan
+   (``"sample"``, ``"route"``, ``"repair"`` or ``"astar"``). The expert's plans are
+   shortest paths that graze obstacles; with the margin the robots' tracking error (a few cm)
+   no longer touches them when the plan is driven.
 
 Goals farther than the window reaches are planned **receding-horizon**: a coarse 2-D route
 (Dijkstra over the robot-clearance field at ``route_cell_m``) gives sub-goals at most
@@ -98,9 +103,13 @@ class CQTDConfig(StrictModel):
     route_candidate: bool = Field(True, description="also check the coarse 2-D route itself "
                                                     "(straight where nothing is in the way) "
                                                     "as a candidate; chosen: source 'route'")
-    margin_m: float = Field(0.06, ge=0.0, le=0.5,
+    margin_m: float = Field(0.10, ge=0.0, le=0.5,
                             description="m added to footprints and payload width when "
-                                        "preferring candidates with room for tracking error")
+                                        "preferring candidates, and for the first fallback "
+                                        "search: room for tracking error")
+    fallback_margin_share: float = Field(0.5, ge=0.0, le=1.0,
+                                         description="share of the remaining budget the "
+                                                     "widened fallback search may use")
     margin_checks: int = Field(3, ge=0, le=1024,
                                description="valid candidates checked with the margin at most")
     reach_fraction: float = Field(0.9, gt=0.1, le=1.0,
@@ -142,7 +151,10 @@ class CQTDPlanner:
         self.weights = CostWeights()
         self._wide = widened(geometry, self.config.margin_m) if self.config.margin_m > 0 \
             else None
-        self._fallback = None
+        self._fallback = None  # type: Optional[Dict[bool, Any]]
+        # torch imports its compiler stack on the first optimizer built (~2 s): pay for it
+        # here, at load time, not inside the first plan that needs a repair.
+        torch.optim.Adam([torch.zeros(1, requires_grad=True)])
 
     # ------------------------------------------------------------------ public
     def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
@@ -156,7 +168,7 @@ class CQTDPlanner:
             left = time_budget_s - (self.clock() - t0)
             if left > 0.0:
                 info["fallback"] = "astar"
-                res = self._astar().plan(emap, task, left)
+                res = self._fallback_plan(emap, task, t0, time_budget_s, info)
                 if res.success and res.plan is not None:
                     plan, source = res.plan, "astar"
                     msg = "no valid diffusion candidate (%s); astar fallback" % msg
@@ -169,11 +181,31 @@ class CQTDPlanner:
         return PlanResult(True, plan, elapsed, msg if source == "astar" else "", info)
 
     # ------------------------------------------------------------------ internals
-    def _astar(self):
+    def _astar(self, wide: bool = False):
+        """The fallback ``astar`` on the true geometry, or (``wide``) the widened one."""
         if self._fallback is None:
             from cqtd.planning.astar import AStarPlanner
-            self._fallback = AStarPlanner(self.geom)
-        return self._fallback
+            self._fallback = {False: AStarPlanner(self.geom)}
+            if self._wide is not None:
+                self._fallback[True] = AStarPlanner(self._wide)
+        return self._fallback[wide]
+
+    def _fallback_plan(self, emap: ElevationMap, task: Task, t0: float, budget: float,
+                       info: Dict[str, Any]) -> PlanResult:
+        """``astar`` with margin (a share of the budget left), then without."""
+        left = budget - (self.clock() - t0)
+        if self._wide is not None and self.config.fallback_margin_share > 0.0:
+            res = self._astar(wide=True).plan(emap, task,
+                                              self.config.fallback_margin_share * left)
+            if res.success and res.plan is not None \
+                    and check_plan(emap, self.geom, task, res.plan).valid:
+                info["fallback_margin"] = True
+                return res
+            left = budget - (self.clock() - t0)
+        info["fallback_margin"] = False
+        if left <= 0.0:
+            return PlanResult(False, None, self.clock() - t0, "time budget spent")
+        return self._astar().plan(emap, task, left)
 
     def _plan(self, emap: ElevationMap, task: Task, t0: float, budget: float,
               info: Dict[str, Any]) -> Tuple[Optional[Plan], str, str]:

@@ -1,10 +1,19 @@
 """The team's one shared progress clock along a plan (team synchronisation).
 
-Both trackers follow the reference at ``t_ref``. The clock advances at ``rate`` = 1 while both
-robots are close to their references and slows linearly to 0 as the worse of the two lags
-behind, so a lagging robot holds the whole team back and the rigid payload is never stretched:
+Both trackers follow the reference at ``t_ref``. The clock advances at ``rate`` = ``max_rate``
+while both robots are close to their references and slows linearly to 0 as the worse of the two
+lags behind, so a lagging robot holds the whole team back and the rigid payload is never
+stretched:
 
-    rate = clip((lag_stop - lag) / (lag_stop - lag_ok), 0, 1),   lag = max_i |p_i - r_i(t_ref)|
+    rate = max_rate * clip((lag_stop - lag) / (lag_stop - lag_ok), 0, 1),
+    lag = max_i |p_i - r_i(t_ref)|
+
+Plans are timed at the robots' velocity limits (minimum time, SPEC 5.2), and the trackers'
+feed-forward is the plan's velocity times ``rate``: ``max_rate`` < 1 leaves the trackers'
+feedback that share of each limit to correct errors with, instead of a command already at the
+limit. The default 0.7 was chosen by executing plans closed-loop (``cqtd.execution``): at 1.0
+the two robots' independent tracking errors broke the 0.05 m mount-distance limit on about a
+quarter of the diffusion planner's plans.
 
 ``t_ref`` never runs past the plan's duration; the plan is done once ``t_ref`` reached the end
 and both robots are within ``goal_tolerance`` of their final references.
@@ -28,6 +37,9 @@ class ProgressConfig(StrictModel):
 
     lag_ok: float = Field(0.04, gt=0.0, le=2.0, description="m: full speed up to this lag")
     lag_stop: float = Field(0.12, gt=0.0, le=5.0, description="m: the clock holds at this lag")
+    max_rate: float = Field(0.7, gt=0.0, le=1.0,
+                            description="clock rate on schedule (plan time per second); < 1 "
+                                        "leaves the trackers' feedback headroom in the limits")
     goal_tolerance: float = Field(0.08, gt=0.0, le=1.0,
                                   description="m: each robot this close to its last state")
     max_step: float = Field(0.2, gt=0.0, le=1.0,
@@ -63,7 +75,7 @@ class ProgressClock:
         c = self.cfg
         if not lag == lag:     # NaN: unknown lag holds the clock
             return 0.0
-        return min(1.0, max(0.0, (c.lag_stop - lag) / (c.lag_stop - c.lag_ok)))
+        return c.max_rate * min(1.0, max(0.0, (c.lag_stop - lag) / (c.lag_stop - c.lag_ok)))
 
     def update(self, now: float, lag: float, final_errors_ok: bool = False) -> float:
         """Advance to ``now`` given the worse robot's lag (m); returns ``t_ref``.
