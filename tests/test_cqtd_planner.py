@@ -19,7 +19,7 @@ from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import ScheduleConfig
 from cqtd.learning.trajectory import CHANNEL_NAMES, local_frame, plan_to_channels
 from cqtd.planning.astar import AStarPlanner
-from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner, coarse_route, widened
+from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner, coarse_route
 from cqtd.terrain.elevation_map import ElevationMap
 
 from team_maps import build_map, straight_task
@@ -168,7 +168,7 @@ def test_the_fallback_plans_with_the_margin_first(tiny_model):
     assert res.success and res.info["source"] == "astar" and res.info["fallback_margin"]
     # valid for the true team, and with room for tracking error around it
     assert check_plan(emap, GEOM, task, res.plan).valid
-    assert check_plan(emap, widened(GEOM, cfg.margin_m), task, res.plan).valid
+    assert check_plan(emap, GEOM.widened(cfg.margin_m), task, res.plan).valid
     # without a margin the search is the plain astar's
     plain = CQTDPlanner(GEOM, cfg.model_copy(update={"margin_m": 0.0})).plan(emap, task, 30.0)
     assert plain.success and plain.info["fallback_margin"] is False

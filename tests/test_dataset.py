@@ -192,3 +192,52 @@ def test_ray_engine_fails_clearly_without_ray():
             make_pool("ray", 2)
     else:  # pragma: no cover
         pytest.skip("ray is installed")
+
+
+def test_a_manifest_from_before_a_new_config_field_still_resumes(built, tmp_path):
+    """A field added later (here expert_margin_m) takes its default in the stored config."""
+    cfg, d1, _ = built
+    d = str(tmp_path / "ds")
+    shutil.copytree(d1, d)
+    path = os.path.join(d, MANIFEST_NAME)
+    with open(path) as f:
+        m = json.load(f)
+    del m["config"]["expert_margin_m"]
+    with open(path, "w") as f:
+        json.dump(m, f)
+    m = build_dataset(d, cfg, workers=1, progress=False)
+    assert m["runs"][-1]["maps"] == 0
+    with pytest.raises(DatasetError, match="another config"):
+        build_dataset(d, DatasetConfig(**dict(TINY, expert_margin_m=0.1)), workers=1,
+                      progress=False)
+
+
+def test_the_expert_margin_keeps_room_from_obstacles(geom, tmp_path):
+    from cqtd.checking.checker import check_plan
+    from cqtd.learning.trajectory import plan_to_channels
+    from cqtd.planning.astar import AStarPlanner
+
+    margin = 0.1
+    cfg = DatasetConfig(**dict(TINY, expert_margin_m=margin))
+    d = str(tmp_path / "ds")
+    m = build_dataset(d, cfg, workers=1, progress=False)
+    assert 0 < m["totals"]["margin"] <= m["totals"]["valid"] == m["totals"]["samples"]
+    wide = geom.widened(margin)
+    from_wide = 0
+    for split in ("train", "validation"):
+        data = load_shards(d, split)
+        for i, seed in enumerate(data["map_seed"]):
+            emap, tasks = generate_tasks(int(seed), cfg.terrain_config(), cfg.tasks_per_map,
+                                         geometry=geom)
+            task = tasks[int(data["task_index"][i])]
+            res = AStarPlanner(wide).plan(emap, task, cfg.time_budget_s)
+            if not (res.success and check_plan(emap, geom, task, res.plan).valid):
+                continue
+            # the sample is the widened expert's plan, which keeps the margin's room
+            assert check_plan(emap, wide, task, res.plan).valid
+            frame = local_frame(task.start, task.goal)
+            np.testing.assert_allclose(
+                data["trajectory"][i], plan_to_channels(frame.plan_to_local(res.plan),
+                                                        cfg.horizon), atol=1e-5)
+            from_wide += 1
+    assert from_wide == m["totals"]["margin"]

@@ -6,6 +6,7 @@ section 2. Each file is parsed into frozen pydantic models: an unknown or missin
 type or an out-of-range value is a ``CalibrationError`` naming the file and the key.
 """
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -187,6 +188,16 @@ class TeamGeometry:
     def max_speed(self) -> float:
         """The fastest either robot moves in any direction, m/s (for admissible heuristics)."""
         return float(np.min(self.velocity_limits[:, 0]))
+
+    def widened(self, margin_m: float) -> "TeamGeometry":
+        """This team with robot footprints and the payload ``margin_m`` longer and wider
+        (``margin_m`` / 2 on each side): a plan valid for it keeps that room for tracking
+        error. The mounts, heights and limits are unchanged."""
+        if not margin_m >= 0.0:
+            raise ValueError("margin_m must be >= 0, got %r" % (margin_m,))
+        return dataclasses.replace(self, footprint_length=self.footprint_length + margin_m,
+                                   footprint_width=self.footprint_width + margin_m,
+                                   payload_width=self.payload_width + margin_m)
 
 
 def default_geometry() -> TeamGeometry:

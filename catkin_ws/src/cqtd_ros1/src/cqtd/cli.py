@@ -172,6 +172,7 @@ def cmd_dataset(args) -> int:
         cfg = DatasetConfig(first_seed=args.first_seed, n_maps=args.maps,
                             tasks_per_map=args.tasks_per_map, horizon=args.horizon,
                             time_budget_s=args.time_budget, maps_per_shard=args.maps_per_shard,
+                            expert_margin_m=args.expert_margin,
                             engine=args.engine,
                             calibration_dir=(None if os.path.abspath(args.calibration)
                                              == os.path.abspath(DEFAULT_CALIBRATION_DIR)
@@ -267,6 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--horizon", type=int, default=64, help="L, states per trajectory")
     d.add_argument("--time-budget", type=float, default=10.0, help="s per task for astar")
     d.add_argument("--maps-per-shard", type=int, default=10)
+    d.add_argument("--expert-margin", type=float, default=0.0,
+                   help="m: the expert plans for the team this much wider first (room from "
+                        "obstacles; 0 = the true team only)")
     d.add_argument("--engine", choices=("local", "ray"), default="local")
     d.set_defaults(func=cmd_dataset)
     tr = sub.add_parser("train", help="train the diffusion planner (options: cqtd train -- -h)",

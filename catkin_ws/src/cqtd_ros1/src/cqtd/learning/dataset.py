@@ -1,7 +1,11 @@
 """The expert dataset the diffusion planner learns from (``cqtd dataset``).
 
 For each terrain seed: ``generate_tasks``, plan every task with the expert ``AStarPlanner``,
-keep the plans the checker (``check_plan``) accepts, and turn each into one *sample*:
+keep the plans the checker (``check_plan``) accepts, and turn each into one *sample*. With
+``expert_margin_m`` > 0 the expert first plans for the team widened by that margin
+(``TeamGeometry.widened``: trajectories that keep room from obstacles, as the executed plans
+need) and, where that finds nothing, for the true team; every plan is checked with the true
+geometry. The manifest's figures count the ``margin`` plans.
 
 =================  ======================  ==================================================
 key                shape, dtype            meaning
@@ -84,7 +88,10 @@ class DatasetConfig(StrictModel):
                                   description="m relative to z_ref, height written to unknown / "
                                               "off-map window cells (their mask channel is 1)")
     time_budget_s: float = Field(default=10.0, gt=0.0, le=3600.0,
-                                 description="s, the expert's budget per task")
+                                 description="s, the expert's budget per task (per search)")
+    expert_margin_m: float = Field(default=0.0, ge=0.0, le=0.5,
+                                   description="m: the expert plans for footprints and payload "
+                                               "this much wider first (0 = the true team only)")
     maps_per_shard: int = Field(default=10, ge=1,
                                 description="map seeds per shard (samples per shard <= this x "
                                             "tasks_per_map)")
@@ -178,7 +185,7 @@ def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], D
 
     t0 = time.perf_counter()
     geom = TeamGeometry.load(cfg.calibration_dir or DEFAULT_CALIBRATION_DIR)
-    stats: Dict[str, Any] = {"seed": seed, "tasks": 0, "planned": 0, "valid": 0,
+    stats: Dict[str, Any] = {"seed": seed, "tasks": 0, "planned": 0, "valid": 0, "margin": 0,
                              "timed_out": 0, "generation_failed": False, "plan_s": 0.0}
     rows: List[Dict[str, Any]] = []
     try:
@@ -187,18 +194,27 @@ def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], D
     except TerrainGenerationError:
         stats["generation_failed"] = True
         tasks = []
-    planner = AStarPlanner(geom)  # one per map: it keeps the map's C-space between tasks
+    # one planner per geometry and map: each keeps the map's C-space between tasks
+    experts = [AStarPlanner(geom.widened(cfg.expert_margin_m))] if cfg.expert_margin_m > 0 \
+        else []
+    experts.append(AStarPlanner(geom))
     for task in tasks:
         stats["tasks"] += 1
-        res = planner.plan(emap, task, cfg.time_budget_s)
-        stats["plan_s"] += res.planning_time_s
+        valid = False
+        for n, planner in enumerate(experts):
+            res = planner.plan(emap, task, cfg.time_budget_s)
+            stats["plan_s"] += res.planning_time_s
+            valid = res.success and check_plan(emap, geom, task, res.plan).valid
+            if valid:
+                break
         if not res.success:
             stats["timed_out"] += "time budget" in res.message
             continue
         stats["planned"] += 1
-        if not check_plan(emap, geom, task, res.plan).valid:
+        if not valid:
             continue
         stats["valid"] += 1
+        stats["margin"] += int(n < len(experts) - 1)
         frame = local_frame(task.start, task.goal)
         z_ref = start_reference_z(emap, geom, frame)
         goal_local = frame.goal_local
@@ -344,10 +360,21 @@ def _new_manifest(cfg: DatasetConfig) -> Dict[str, Any]:
     }
 
 
+def _stored_key(manifest: Dict[str, Any], config: DatasetConfig) -> Any:
+    """The sample key of the manifest's config, validated (fields added since it was
+    written take their defaults, so an old dataset still resumes); its raw config when it no
+    longer validates (then it differs)."""
+    try:
+        return DatasetConfig.model_validate(dict(manifest["config"],
+                                                 engine=config.engine)).sample_key()
+    except (ValueError, TypeError):
+        return manifest["config"]
+
+
 def _totals(shards: List[Dict[str, Any]]) -> Dict[str, Any]:
-    keys = ("samples", "train", "validation", "maps", "tasks", "planned", "valid", "timed_out",
-            "generation_failed")
-    return {k: int(sum(s[k] for s in shards)) for k in keys}
+    keys = ("samples", "train", "validation", "maps", "tasks", "planned", "valid", "margin",
+            "timed_out", "generation_failed")
+    return {k: int(sum(s.get(k, 0) for s in shards)) for k in keys}
 
 
 def build_dataset(out_dir: str, config: DatasetConfig, workers: Optional[int] = None,
@@ -365,7 +392,7 @@ def build_dataset(out_dir: str, config: DatasetConfig, workers: Optional[int] = 
     manifest = read_manifest(out_dir)
     if manifest is None:
         manifest = _new_manifest(config)
-    elif manifest["config"] != config.sample_key():
+    elif _stored_key(manifest, config) != config.sample_key():
         raise DatasetError("%s holds a dataset of another config; use a new folder (its config:"
                            " %s)" % (out_dir, json.dumps(manifest["config"], sort_keys=True)))
     done = {s["index"] for s in manifest["shards"]
@@ -430,6 +457,7 @@ def _write_shard(out_dir: str, cfg: DatasetConfig, k: int,
         "tasks": int(sum(s["tasks"] for s in stats)),
         "planned": int(sum(s["planned"] for s in stats)),
         "valid": int(sum(s["valid"] for s in stats)),
+        "margin": int(sum(s["margin"] for s in stats)),
         "timed_out": int(sum(s["timed_out"] for s in stats)),
         "generation_failed": int(sum(s["generation_failed"] for s in stats)),
         "plan_s": round(float(sum(s["plan_s"] for s in stats)), 3),

@@ -42,7 +42,6 @@ sub-goals) and the legs are joined and re-timed as one plan.
 repository by default, or ``$CQTD_MODELS_DIR/cqtd``, or ``CQTDConfig.model_dir``.
 """
 
-import dataclasses
 import math
 import os
 import time
@@ -149,7 +148,7 @@ class CQTDPlanner:
             raise ValueError("the model's channels %s lack %s" % (self.channel_names, missing))
         self.window_m = self.ckpt.config.condition.window_m
         self.weights = CostWeights()
-        self._wide = widened(geometry, self.config.margin_m) if self.config.margin_m > 0 \
+        self._wide = geometry.widened(self.config.margin_m) if self.config.margin_m > 0 \
             else None
         self._fallback = None  # type: Optional[Dict[bool, Any]]
         # torch imports its compiler stack on the first optimizer built (~2 s): pay for it
@@ -439,13 +438,6 @@ def _rows(value, n: int):
     if isinstance(value, Inpainting):
         return Inpainting(value.mask[:n], value.values[:n])
     return value[:n]
-
-
-def widened(geom: TeamGeometry, margin_m: float) -> TeamGeometry:
-    """``geom`` with robot footprints and the payload ``margin_m`` longer and wider."""
-    return dataclasses.replace(geom, footprint_length=geom.footprint_length + margin_m,
-                               footprint_width=geom.footprint_width + margin_m,
-                               payload_width=geom.payload_width + margin_m)
 
 
 def _leg_task(task: Task, start, headings, goal, has_yaw: bool) -> Task:
