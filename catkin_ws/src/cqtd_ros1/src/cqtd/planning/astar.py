@@ -26,7 +26,7 @@ import numpy as np
 from cqtd.angles import angle_diff
 from cqtd.calibration import TeamGeometry
 from cqtd.io.task_file import Task
-from cqtd.planning.base import Plan, PlanResult
+from cqtd.planning.base import Plan, PlanResult, PlanningFailure, timed_plan
 from cqtd.planning.cspace import FORMATION_OFFSET, LatticeCSpace, build_cspace
 from cqtd.team.constraints import check_segments, describe, evaluate_states
 from cqtd.team.kinematics import closed_chain_robots, mounts_from_payload
@@ -89,12 +89,8 @@ class AStarPlanner:
 
     # ------------------------------------------------------------------ API
     def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
-        t0 = self.clock()
-        try:
-            plan, info = self._plan(emap, task, t0 + time_budget_s)
-        except _Failure as fail:
-            return PlanResult(False, None, self.clock() - t0, str(fail), fail.info)
-        return PlanResult(True, plan, self.clock() - t0, "", info)
+        return timed_plan(self.clock, lambda deadline: self._plan(emap, task, deadline),
+                          time_budget_s)
 
     def _plan(self, emap: ElevationMap, task: Task, deadline: float):
         geom = self.geom
@@ -104,9 +100,9 @@ class AStarPlanner:
         start_yaw = np.array([task.start_headings], dtype=np.float64)
         first = evaluate_states(emap, geom, start_xy, start_yaw)
         if first.violations[0]:
-            raise _Failure("start in collision: %s" % describe(int(first.violations[0])))
+            raise PlanningFailure("start in collision: %s" % describe(int(first.violations[0])))
         if not emap.contains(task.goal[0], task.goal[1]):
-            raise _Failure("goal (%.2f, %.2f) is off the map" % task.goal[:2])
+            raise PlanningFailure("goal (%.2f, %.2f) is off the map" % task.goal[:2])
         cs = self.cspace(emap)
         search = _Search(self, emap, cs, task, start_xy[0], start_yaw[0], deadline)
         blocked: Set[Tuple[int, int]] = set()
@@ -125,7 +121,7 @@ class AStarPlanner:
                 # A start connector failed: forbid that start vertex and search again.
                 search.forbid_start(chain[0][0])
             blocked.update(e for e in bad if e is not None)
-        raise _Failure("no valid path after %d repairs" % self.cfg.max_repairs,
+        raise PlanningFailure("no valid path after %d repairs" % self.cfg.max_repairs,
                        {"expansions": search.expansions})
 
     def _snap_to_goal(self, emap, task, xy, yaw):
@@ -165,7 +161,7 @@ class _Search:
         self._move_cost = self._move_costs()
         self._starts = self._start_vertices()
         if not self._starts:
-            raise _Failure("no lattice vertex near the start can be reached: the start is too "
+            raise PlanningFailure("no lattice vertex near the start can be reached: the start is too "
                            "close to obstacles, or on a slope along the payload axis steeper "
                            "than the lattice's planar mount span allows (about 13 deg)")
 
@@ -330,7 +326,7 @@ class _Search:
                 parent[s] = (frm, via)
             self.expansions += 1
             if self.expansions % 256 == 0 and clock() > deadline:
-                raise _Failure("time budget exceeded after %d expansions" % self.expansions,
+                raise PlanningFailure("time budget exceeded after %d expansions" % self.expansions,
                                {"expansions": self.expansions})
             b, m, jy, jx = self.decode(s)
             cx, cy = ox + jx * step, oy + jy * step
@@ -358,7 +354,7 @@ class _Search:
                 if gn < g.get(ns, math.inf) and dist[njy][njx] < math.inf:
                     g[ns] = gn
                     heapq.heappush(heap, (gn + h(nb, njy, njx), gn, ns, s, k))
-        raise _Failure("no path: the search lattice was exhausted (%d expansions)"
+        raise PlanningFailure("no path: the search lattice was exhausted (%d expansions)"
                        % self.expansions, {"expansions": self.expansions, "exhausted": True})
 
     def path(self, chain: List[Tuple[int, int]]):
@@ -418,9 +414,3 @@ def _nearest_line(headings: np.ndarray, line_yaw: float) -> np.ndarray:
     d = angle_diff(line_yaw, headings)
     d = (d + 0.5 * math.pi) % math.pi - 0.5 * math.pi
     return headings + d
-
-
-class _Failure(Exception):
-    def __init__(self, message: str, info: Optional[dict] = None):
-        super().__init__(message)
-        self.info = info or {}

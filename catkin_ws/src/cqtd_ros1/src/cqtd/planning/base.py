@@ -1,7 +1,7 @@
 """The ``Planner`` interface every planner implements, and the values it returns."""
 
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 
@@ -72,3 +72,26 @@ class Planner(Protocol):
     def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
         """Plan the transport of ``task`` on ``emap`` within ``time_budget_s`` seconds."""
         ...
+
+
+class PlanningFailure(Exception):
+    """Raised inside a planner's search for a task it cannot solve; ``timed_plan`` turns it
+    into a failed ``PlanResult`` with this message and ``info``."""
+
+    def __init__(self, message: str, info: Optional[Dict[str, Any]] = None):
+        super().__init__(message)
+        self.info = info or {}
+
+
+def timed_plan(clock: Callable[[], float], solve: Callable[[float], Tuple[Plan, Dict[str, Any]]],
+               time_budget_s: float) -> PlanResult:
+    """Run ``solve(deadline)`` (deadline = now + ``time_budget_s`` on ``clock``), returning
+    (plan, info), as a ``PlanResult`` timed on ``clock``; a ``PlanningFailure`` it raises is a
+    failed result with its message and info."""
+    t0 = clock()
+    try:
+        plan, info = solve(t0 + time_budget_s)
+    except PlanningFailure as fail:
+        return PlanResult(False, None, clock() - t0, str(fail), fail.info)
+    return PlanResult(True, plan, clock() - t0, "", info)
+

@@ -57,7 +57,7 @@ from cqtd.checking.checker import check_plan
 from cqtd.config import StrictModel
 from cqtd.io.atomic import write_text_atomic
 from cqtd.io.task_file import Task
-from cqtd.planning.base import Plan, PlanResult
+from cqtd.planning.base import Plan, PlanResult, PlanningFailure, timed_plan
 from cqtd.team.constraints import (check_segments, describe, evaluate_states,
                                    interpolate_segments)
 from cqtd.team.kinematics import closed_chain_robots
@@ -465,17 +465,13 @@ class DQNPlanner:
         self.mdp = model_config.mdp
 
     def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
-        t0 = self.clock()
-        try:
-            plan, info = self._plan(emap, task, t0 + time_budget_s)
-        except _Failure as fail:
-            return PlanResult(False, None, self.clock() - t0, str(fail), fail.info)
-        return PlanResult(True, plan, self.clock() - t0, "", info)
+        return timed_plan(self.clock, lambda deadline: self._plan(emap, task, deadline),
+                          time_budget_s)
 
     def _plan(self, emap: ElevationMap, task: Task, deadline: float):
         geom, mdp = self.geom, self.mdp
         if not emap.contains(task.goal[0], task.goal[1]):
-            raise _Failure("goal (%.2f, %.2f) is off the map" % task.goal[:2])
+            raise PlanningFailure("goal (%.2f, %.2f) is off the map" % task.goal[:2])
         xys, yaws, h = self._start(emap, task)
         state = make_states(emap, geom, mdp, np.array([task.start[:2]]), np.array([task.start[2]]),
                             np.array([h]))
@@ -484,7 +480,7 @@ class DQNPlanner:
         info: Dict[str, Any] = {"steps": 0, "masked": 0}
         for step in range(self.cfg.max_steps + 1):
             if self.clock() > deadline:
-                raise _Failure("time budget exceeded after %d steps" % step, info)
+                raise PlanningFailure("time budget exceeded after %d steps" % step, info)
             reached, at_goal = snap_to_goal(emap, geom, mdp, state, goal)
             if reached[0]:
                 if np.abs(at_goal.robots_xy[0] - xys[-1]).max() > 1e-9 or \
@@ -505,7 +501,7 @@ class DQNPlanner:
                     allowed[k] = False
             info["masked"] += int(N_ACTIONS - allowed.sum())
             if not allowed.any():
-                raise _Failure("dead end after %d steps at (%.2f, %.2f): every action collides "
+                raise PlanningFailure("dead end after %d steps at (%.2f, %.2f): every action collides "
                                "or returns to a visited state" % (step, state.center[0, 0],
                                                                   state.center[0, 1]), info)
             a = int(np.argmax(np.where(allowed, q, -np.inf)))
@@ -514,7 +510,7 @@ class DQNPlanner:
             xys.append(state.robots_xy[0])
             yaws.append(state.robot_yaw[0])
             info["steps"] = step + 1
-        raise _Failure("goal not reached within %d steps" % self.cfg.max_steps, info)
+        raise PlanningFailure("goal not reached within %d steps" % self.cfg.max_steps, info)
 
     def _start(self, emap: ElevationMap, task: Task):
         """The start state, and a turn in place onto the side-by-side line when the task's
@@ -526,7 +522,7 @@ class DQNPlanner:
         yaw0 = np.array([task.start_headings], dtype=np.float64)
         first = evaluate_states(emap, geom, xy, yaw0)
         if first.violations[0]:
-            raise _Failure("start in collision: %s" % describe(int(first.violations[0])))
+            raise PlanningFailure("start in collision: %s" % describe(int(first.violations[0])))
         side = task.start[2] + 0.5 * math.pi
         # The side-by-side heading (facing either way) nearest robot 1's start heading.
         d = float(angle_diff(side, yaw0[0, 0]))
@@ -535,7 +531,7 @@ class DQNPlanner:
         xys, yaws = [xy[0]], [yaw0[0]]
         if np.abs(angle_diff(target, yaw0[0])).max() > 1e-9:
             if check_segments(emap, geom, xy, yaw0, xy, target[None]).violations[0]:
-                raise _Failure("cannot turn the robots onto the side-by-side line at the start")
+                raise PlanningFailure("cannot turn the robots onto the side-by-side line at the start")
             xys.append(xy[0])
             yaws.append(target)
         return xys, yaws, float(target[0])
@@ -547,7 +543,7 @@ class DQNPlanner:
         check = check_plan(emap, self.geom, task, plan)
         info = dict(info, states=len(times))
         if not check.valid:
-            raise _Failure("the rollout reached the goal but its plan is invalid: %s"
+            raise PlanningFailure("the rollout reached the goal but its plan is invalid: %s"
                            % "; ".join(check.reasons), info)
         return plan, info
 
@@ -557,9 +553,3 @@ class DQNPlanner:
         return (int(round(state.center[0, 0] / xy_step)), int(round(state.center[0, 1] / xy_step)),
                 int(round(float(wrap_angle(state.psi[0])) / yaw_step)),
                 int(round(float(wrap_angle(state.heading[0] - state.psi[0])) / yaw_step)))
-
-
-class _Failure(Exception):
-    def __init__(self, message: str, info: Optional[dict] = None):
-        super().__init__(message)
-        self.info = info or {}

@@ -39,7 +39,7 @@ from cqtd.angles import angle_diff, wrap_angle
 from cqtd.calibration import TeamGeometry
 from cqtd.config import StrictModel
 from cqtd.io.task_file import Task
-from cqtd.planning.base import Plan, PlanResult
+from cqtd.planning.base import Plan, PlanResult, PlanningFailure, timed_plan
 from cqtd.planning.cspace import FORMATION_OFFSET
 from cqtd.team.constraints import check_segments, describe, evaluate_states
 from cqtd.team.kinematics import closed_chain_robots
@@ -88,12 +88,8 @@ class RRTStarPlanner:
         self.clock = clock
 
     def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
-        t0 = self.clock()
-        try:
-            plan, info = _Tree(self, emap, task, t0 + time_budget_s).solve()
-        except _Failure as fail:
-            return PlanResult(False, None, self.clock() - t0, str(fail), fail.info)
-        return PlanResult(True, plan, self.clock() - t0, "", info)
+        return timed_plan(self.clock, lambda deadline: _Tree(self, emap, task, deadline).solve(),
+                          time_budget_s)
 
 
 class _Tree:
@@ -235,12 +231,12 @@ class _Tree:
     def _start(self) -> None:
         task, geom, emap = self.task, self.geom, self.emap
         if not emap.contains(task.goal[0], task.goal[1]):
-            raise _Failure("goal (%.2f, %.2f) is off the map" % task.goal[:2])
+            raise PlanningFailure("goal (%.2f, %.2f) is off the map" % task.goal[:2])
         start = np.array([task.start], dtype=np.float64)
         xy = self.robots(start)
         first = evaluate_states(emap, geom, xy, self.root_yaw[None])
         if first.violations[0]:
-            raise _Failure("start in collision: %s" % describe(int(first.violations[0])))
+            raise PlanningFailure("start in collision: %s" % describe(int(first.violations[0])))
         self._add(start[0], _NO_LAYER, xy[0], -1, 0.0)
         # Join the exact start to each formation by turning both robots onto its line.
         for m in (0, 1):
@@ -256,7 +252,7 @@ class _Tree:
             i = self._add(start[0], m, xy[0], 0, tau)
             self.align_delta[i] = d
         if self.n == 1:
-            raise _Failure("the robots cannot turn onto either formation at the start")
+            raise PlanningFailure("the robots cannot turn onto either formation at the start")
 
     def _sample(self) -> Tuple[np.ndarray, int]:
         """(x, y, psi) -- psi NaN: any -- and a formation (-1: any)."""
@@ -362,7 +358,7 @@ class _Tree:
         if not self.goal_nodes:
             why = ("time budget exceeded" if self.iterations < cfg.max_iterations
                    else "iteration cap reached")
-            raise _Failure("%s after %d iterations (%d nodes) without reaching the goal"
+            raise PlanningFailure("%s after %d iterations (%d nodes) without reaching the goal"
                            % (why, self.iterations, self.n), info)
         best = min(self.goal_nodes, key=lambda k: self.cost[k])
         xy, yaw = self.path(best)
@@ -446,9 +442,3 @@ class _Tree:
             xy.append(rxy)
             yaw.append(yaw[-1] + angle_diff(c, canon[-1]))
             canon.append(c)
-
-
-class _Failure(Exception):
-    def __init__(self, message: str, info: Optional[dict] = None):
-        super().__init__(message)
-        self.info = info or {}
