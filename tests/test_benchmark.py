@@ -10,7 +10,8 @@ import os
 
 import pytest
 
-from cqtd.benchmark import (Row, execution_seed, run_benchmark, summarise, write_results)
+from cqtd.benchmark import (Row, by_source, execution_seed, read_results, run_benchmark, summarise,
+                            write_results)
 from cqtd.cli import main
 from cqtd.planning.astar import AStarPlanner
 from cqtd.planning.base import PlanResult
@@ -23,7 +24,7 @@ BUDGET_S = 10.0
 
 
 class FallbackPlanner:
-    """astar under another name, reporting that it fell back to astar."""
+    """astar under another name, reporting that it fell back to astar (its margin search)."""
 
     name = "fallbacky"
 
@@ -33,7 +34,7 @@ class FallbackPlanner:
     def plan(self, emap, task, time_budget_s):
         r = self.inner.plan(emap, task, time_budget_s)
         return PlanResult(r.success, r.plan, r.planning_time_s, r.message,
-                          dict(r.info, fallback="astar"))
+                          dict(r.info, fallback="astar", source="astar", fallback_margin=True))
 
 
 class NeverPlanner:
@@ -145,6 +146,37 @@ def test_written_results(run, tmp_path):
     for png in ("planning_time.png", "success_by_scenario.png"):
         with open(os.path.join(out, png), "rb") as f:
             assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plans_by_source_and_the_report_from_the_csv(run, tmp_path, capsys):
+    sources = by_source(run)
+    assert list(sources) == ["fallbacky"]                  # astar and never name no source
+    cell = sources["fallbacky"]["astar with margin"]
+    solved = [r for r in run.rows if r.planner == "fallbacky" and r.success]
+    assert cell["plans"] == len(solved) and cell["executed"] == len(solved)
+    assert cell["execution_success"] == sum(bool(r.executed) for r in solved)
+    out = str(tmp_path / "bench")
+    write_results(out, run, summarise(run, BUDGET_S), "cqtd benchmark test")
+    with open(os.path.join(out, "table.md")) as f:
+        table = f.read()
+    assert "| fallbacky | astar with margin | %d |" % len(solved) in table
+    # read back from the CSV: the same rows, and the same tables when written again
+    again, budget, command = read_results(out)
+    assert budget == BUDGET_S and command == "cqtd benchmark test"
+    assert [(r.planner, r.map_seed, r.task, r.success, r.executed, r.info) for r in again.rows] \
+        == [(r.planner, r.map_seed, r.task, r.success, r.executed, r.info) for r in run.rows]
+    assert main(["benchmark", "--report", out]) == 0
+    assert "Valid plans by what produced them" in capsys.readouterr().out
+    with open(os.path.join(out, "table.md")) as f:
+        reported = f.read()
+    # the same table, up to the CSV's rounding of times and lengths; stable from then on
+    assert reported.count("\n") == table.count("\n")
+    assert reported.split("Valid plans")[1] == table.split("Valid plans")[1]
+    assert main(["benchmark", "--report", out]) == 0
+    with open(os.path.join(out, "table.md")) as f:
+        assert f.read() == reported
+    assert main(["benchmark", "--report", str(tmp_path / "nothing")]) == 2
+    assert "not a benchmark's results" in capsys.readouterr().err
 
 
 def test_workers_give_the_same_rows(geom):

@@ -330,6 +330,72 @@ def summarise(result: BenchmarkResult, time_budget_s: float) -> Dict[str, Dict[s
     return out
 
 
+def _source(row: Row) -> str:
+    """What produced a valid plan, from its ``info``: ``source`` (the cqtd planner's sample,
+    route, repair or astar), with "with margin" / "without margin" when ``fallback_margin``
+    says which search found it; "" when the planner does not say."""
+    try:
+        info = json.loads(row.info)
+    except ValueError:
+        return ""
+    if not isinstance(info, dict) or not info.get("source"):
+        return ""
+    label = str(info["source"])
+    if "fallback_margin" in info:
+        label += " with margin" if info["fallback_margin"] else " without margin"
+    return label
+
+
+def by_source(result: BenchmarkResult) -> Dict[str, Dict[str, Dict[str, float]]]:
+    """Per planner that names its plans' source (``_source``), per source: valid plans, their
+    median planning time, and how many were executed closed-loop and succeeded."""
+    out: Dict[str, Dict[str, Dict[str, float]]] = {}
+    for r in result.rows:
+        label = _source(r) if r.success else ""
+        if not label:
+            continue
+        cell = out.setdefault(r.planner, {}).setdefault(
+            label, {"plans": 0, "times": [], "executed": 0, "execution_success": 0})
+        cell["plans"] += 1
+        cell["times"].append(r.planning_time_s)
+        if r.executed is not None:
+            cell["executed"] += 1
+            cell["execution_success"] += int(r.executed)
+    for per in out.values():
+        for cell in per.values():
+            cell["time_median_s"] = statistics.median(cell.pop("times"))
+    return {name: dict(sorted(per.items())) for name, per in sorted(out.items())}
+
+
+def read_results(out_dir: str) -> Tuple[BenchmarkResult, float, str]:
+    """A written run back from ``per_task.csv`` and ``summary.json``: the result, its time
+    budget (s) and its command, to summarise and write again (``cqtd benchmark --report``).
+
+    Raises:
+        FileNotFoundError / ValueError: a file is missing or not a benchmark's.
+    """
+    with open(os.path.join(out_dir, "summary.json")) as f:
+        meta = json.load(f)
+    budgets = {s.get("budget_s") for s in meta.get("planners", {}).values()}
+    if len(budgets) != 1 or None in budgets:
+        raise ValueError("%s/summary.json: no single time budget" % out_dir)
+    result = BenchmarkResult(machine=meta.get("machine", ""), workers=meta.get("workers", 1),
+                             executed=bool(meta.get("executed")),
+                             execute_planners=meta.get("execute_planners"))
+    with open(os.path.join(out_dir, "per_task.csv"), newline="") as f:
+        for c in csv.DictReader(f):
+            result.rows.append(Row(
+                map_seed=int(c["map_seed"]), task=int(c["task"]), scenario=c["scenario"],
+                planner=c["planner"], success=c["success"] == "1",
+                planner_claimed=c["planner_claimed"] == "1",
+                planning_time_s=float(c["planning_time_s"]),
+                path_length_m=float(c["path_length_m"]), duration_s=float(c["duration_s"]),
+                message=c["message"], feasible=c["feasible"],
+                executed=None if c["executed"] == "" else c["executed"] == "1",
+                execution_message=c["execution_message"], info=c["info"]))
+    return result, float(budgets.pop()), meta.get("command", "")
+
+
 def _num(v: float, fmt: str) -> str:
     return fmt % v if isinstance(v, (int, float)) and math.isfinite(v) else "-"
 
@@ -339,6 +405,7 @@ def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict
     """``per_task.csv``, ``summary.json``, ``table.md``, ``planning_time.png`` and
     ``success_by_scenario.png``."""
     os.makedirs(out_dir, exist_ok=True)
+    sources = by_source(result)
     with open(os.path.join(out_dir, "per_task.csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["map_seed", "task", "scenario", "planner", "success", "planner_claimed",
@@ -353,7 +420,7 @@ def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump({"machine": result.machine, "workers": result.workers,
                    "executed": result.executed, "execute_planners": result.execute_planners,
-                   "command": command, "planners": summary}, f,
+                   "command": command, "planners": summary, "by_source": sources}, f,
                   indent=2)
     workers = ("" if result.workers <= 1 else
                "  \nWorkers: %d processes (planning times measured with that many running)"
@@ -393,6 +460,16 @@ def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict
             rs = [r for r in result.rows if r.planner == name and r.scenario == sc]
             cells.append("%d / %d" % (sum(r.success for r in rs), len(rs)))
         lines.append("| %s | %s |" % (name, " | ".join(cells)))
+    if sources:
+        lines += ["", "Valid plans by what produced them (the planner's `info.source`):", "",
+                  "| planner | source | plans | planning time median (s) "
+                  "| execution success |", "|---|---|---|---|---|"]
+        for name, per in sources.items():
+            for label, c in per.items():
+                lines.append("| %s | %s | %d | %.3f | %s |" % (
+                    name, label, c["plans"], c["time_median_s"],
+                    "%d / %d" % (c["execution_success"], c["executed"]) if c["executed"]
+                    else "-"))
     with open(os.path.join(out_dir, "table.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     _plot_times(os.path.join(out_dir, "planning_time.png"), result)

@@ -137,9 +137,19 @@ def _names(text: str) -> List[str]:
 def cmd_benchmark(args) -> int:
     from tqdm import tqdm
 
-    from cqtd.benchmark import run_benchmark, summarise, write_results
+    from cqtd.benchmark import read_results, run_benchmark, summarise, write_results
     from cqtd.execution import ExecutionConfig
 
+    if args.report:
+        try:
+            result, budget, command = read_results(args.report)
+        except (OSError, ValueError, KeyError) as err:
+            raise CliError("--report %s: not a benchmark's results (%s)" % (args.report, err)) \
+                from None
+        write_results(args.report, result, summarise(result, budget), command)
+        with open(os.path.join(args.report, "table.md")) as f:
+            print(f.read())
+        return 0
     geom = _geometry(args)
     if args.workers < 1:
         raise CliError("--workers must be at least 1, got %d" % args.workers)
@@ -256,6 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: all)")
     b.add_argument("--no-execute", action="store_true",
                    help="skip the closed-loop execution of the valid plans (SPEC 6)")
+    b.add_argument("--report", metavar="DIR", default="",
+                   help="plan nothing: summarise the run in DIR again from its per_task.csv "
+                        "and rewrite its table, summary and plots")
     b.set_defaults(func=cmd_benchmark)
 
     d = sub.add_parser("dataset", help="expert (astar) dataset for the diffusion planner")
