@@ -9,6 +9,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from cqtd.calibration import TeamGeometry
+from cqtd.io.atomic import write_text_atomic
 from cqtd.planning.base import Plan, PlanResult
 from cqtd.team.kinematics import team_pose
 from cqtd.terrain.elevation_map import ElevationMap
@@ -64,10 +65,7 @@ def write_plan_file(path: str, planner: str, emap: ElevationMap, geom: TeamGeome
         tasks.append(entry)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump({"format": FORMAT, "planner": planner, "tasks": tasks}, f)
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps({"format": FORMAT, "planner": planner, "tasks": tasks}))
 
 
 def read_plan_file(path: str) -> Dict[int, PlanEntry]:

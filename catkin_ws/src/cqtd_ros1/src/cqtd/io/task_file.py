@@ -9,6 +9,7 @@ from typing import List, Optional, Tuple
 import numpy as np
 
 from cqtd.angles import wrap_angle
+from cqtd.io.atomic import replacing
 from cqtd.terrain.elevation_map import ElevationMap, MapError
 
 
@@ -61,13 +62,12 @@ def save_tasks(path: str, elevation_map: ElevationMap, tasks: List[Task]) -> Non
     headings = np.array([t.start_headings for t in tasks], dtype=np.float64).reshape(-1, 2)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    tmp = path + ".tmp.npz"
-    np.savez_compressed(tmp, elevation=elevation_map.elevation.astype(np.float32),
-                        resolution=np.float64(elevation_map.resolution),
-                        origin=np.asarray(elevation_map.origin, dtype=np.float64),
-                        starts=starts, goals=goals, start_headings=headings,
-                        scenarios=np.array([t.scenario for t in tasks], dtype=str))
-    os.replace(tmp, path)
+    with replacing(path, ".npz") as tmp:
+        np.savez_compressed(tmp, elevation=elevation_map.elevation.astype(np.float32),
+                            resolution=np.float64(elevation_map.resolution),
+                            origin=np.asarray(elevation_map.origin, dtype=np.float64),
+                            starts=starts, goals=goals, start_headings=headings,
+                            scenarios=np.array([t.scenario for t in tasks], dtype=str))
 
 
 def load_tasks(path: str) -> TaskSet:

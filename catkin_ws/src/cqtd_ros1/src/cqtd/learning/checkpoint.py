@@ -21,7 +21,7 @@ import torch
 from pydantic import Field, ValidationError
 
 from cqtd.config import StrictModel
-from cqtd.io.atomic import write_text_atomic
+from cqtd.io.atomic import replacing, write_text_atomic
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser
 from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig
@@ -77,9 +77,8 @@ def save_checkpoint(folder: str, model: torch.nn.Module, config: CheckpointConfi
                               % (config.format, FORMAT))
     os.makedirs(folder, exist_ok=True)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    tmp = os.path.join(folder, MODEL_FILE + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, os.path.join(folder, MODEL_FILE))
+    with replacing(os.path.join(folder, MODEL_FILE)) as tmp:
+        torch.save(state, tmp)
     write_text_atomic(os.path.join(folder, CONFIG_FILE), config.model_dump_json(indent=2) + "\n")
     normalizer.save(os.path.join(folder, NORMALIZER_FILE))
     write_text_atomic(os.path.join(folder, CARD_FILE), card)

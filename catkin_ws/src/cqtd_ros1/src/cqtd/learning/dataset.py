@@ -59,6 +59,7 @@ from pydantic import Field, model_validator
 
 from cqtd.benchmark import TEST_FIRST_SEED
 from cqtd.config import StrictModel
+from cqtd.io.atomic import replacing, write_text_atomic
 from cqtd.learning.trajectory import (CHANNEL_NAMES, N_CHANNELS, height_window, local_frame,
                                       plan_to_channels, start_reference_z)
 
@@ -278,17 +279,12 @@ def make_pool(engine: str, workers: int):
 
 # ---------------------------------------------------------------------------- the writer
 def _atomic_savez(path: str, arrays: Dict[str, np.ndarray]) -> None:
-    tmp = path + ".tmp.npz"
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    with replacing(path, ".npz") as tmp:
+        np.savez_compressed(tmp, **arrays)
 
 
 def _atomic_json(path: str, obj: Any) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1, sort_keys=False)
-        f.write("\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(obj, indent=1, sort_keys=False) + "\n")
 
 
 def code_revision() -> Optional[str]:

@@ -57,6 +57,7 @@ from pydantic import Field, ValidationError, model_validator
 from cqtd.calibration import TeamGeometry, default_geometry
 from cqtd.checking.checker import check_plan
 from cqtd.config import StrictModel
+from cqtd.io.atomic import replacing
 from cqtd.io.task_file import Task
 from cqtd.planning.dqn import (MODEL_FILE, N_ACTIONS, N_FEATURES, REPO_ROOT, DQNConfig,
                                DQNPlanner, MDPConfig, NetworkConfig, QNetwork, TeamStates,
@@ -545,13 +546,12 @@ def train(cfg: DQNTrainConfig, out_dir: str, run_dir: str, resume: bool = False,
 
     def save_state() -> None:
         counters["wall_s"] = wall()
-        tmp = state_path + ".tmp"
-        torch.save({"online": online.state_dict(), "target": target.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "numpy_rng": json.dumps(rng.bit_generator.state),
-                    "torch_rng": torch.get_rng_state(), "counters": json.dumps(counters),
-                    "history": json.dumps(history), "config": config_json}, tmp)
-        os.replace(tmp, state_path)
+        with replacing(state_path) as tmp:
+            torch.save({"online": online.state_dict(), "target": target.state_dict(),
+                        "optimizer": optimizer.state_dict(),
+                        "numpy_rng": json.dumps(rng.bit_generator.state),
+                        "torch_rng": torch.get_rng_state(), "counters": json.dumps(counters),
+                        "history": json.dumps(history), "config": config_json}, tmp)
 
     def log(record: Dict[str, Any]) -> None:
         with open(log_path, "a") as f:

@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from pydantic import Field, ValidationError
 
 from cqtd.config import StrictModel
+from cqtd.io.atomic import replacing
 from cqtd.learning.checkpoint import (Checkpoint, CheckpointConfig, ConditionConfig,
                                       save_checkpoint)
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser, parameter_counts
@@ -148,9 +149,8 @@ def validation_loss(model, schedule: DiffusionSchedule, data: Dict[str, torch.Te
 
 
 def _save_atomic(obj, path: str) -> None:
-    tmp = path + ".tmp"
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainResult,

@@ -55,7 +55,7 @@ from cqtd.angles import angle_diff, wrap_angle
 from cqtd.calibration import TeamGeometry
 from cqtd.checking.checker import check_plan
 from cqtd.config import StrictModel
-from cqtd.io.atomic import write_text_atomic
+from cqtd.io.atomic import replacing, write_text_atomic
 from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan, PlanResult, PlanningFailure, timed_plan
 from cqtd.team.constraints import (check_segments, describe, evaluate_states,
@@ -376,9 +376,8 @@ def save_model(folder: str, net: nn.Module, config: DQNConfig, card: str = "") -
         raise DQNModelError("cannot write format %r; this code writes %r"
                             % (config.format, FORMAT))
     os.makedirs(folder, exist_ok=True)
-    tmp = os.path.join(folder, MODEL_FILE + ".tmp")
-    torch.save({k: v.detach().cpu() for k, v in net.state_dict().items()}, tmp)
-    os.replace(tmp, os.path.join(folder, MODEL_FILE))
+    with replacing(os.path.join(folder, MODEL_FILE)) as tmp:
+        torch.save({k: v.detach().cpu() for k, v in net.state_dict().items()}, tmp)
     write_text_atomic(os.path.join(folder, CONFIG_FILE), config.model_dump_json(indent=2) + "\n")
     write_text_atomic(os.path.join(folder, CARD_FILE), card)
 
