@@ -31,6 +31,19 @@ def _shards(d):
     return m, out
 
 
+def _copy_with_manifest(src, dst, edit):
+    """A copy of the dataset folder ``src`` at ``dst`` whose manifest ``edit(manifest)``
+    changed in place; returns ``dst``."""
+    shutil.copytree(src, dst)
+    path = os.path.join(dst, MANIFEST_NAME)
+    with open(path) as f:
+        m = json.load(f)
+    edit(m)
+    with open(path, "w") as f:
+        json.dump(m, f)
+    return dst
+
+
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     """The tiny dataset built with 2 worker processes and, separately, in-process."""
@@ -150,14 +163,9 @@ def test_resume_after_a_lost_shard_rewrites_only_that_shard(built, tmp_path):
 
 def test_resume_after_a_kill_before_the_manifest_update(built, tmp_path):
     cfg, d1, _ = built
-    d = str(tmp_path / "ds")
-    shutil.copytree(d1, d)
-    path = os.path.join(d, MANIFEST_NAME)
-    with open(path) as f:
-        m = json.load(f)
-    m["shards"] = m["shards"][:1]  # shard 1's file is there, but the manifest never listed it
-    with open(path, "w") as f:
-        json.dump(m, f)
+    # shard 1's file is there, but the manifest never listed it
+    d = _copy_with_manifest(d1, str(tmp_path / "ds"),
+                            lambda m: m.update(shards=m["shards"][:1]))
     first = os.path.join(d, "shard_7_0.npz")
     before = os.stat(first).st_mtime_ns
     m = build_dataset(d, cfg, workers=1, progress=False)
@@ -197,14 +205,8 @@ def test_ray_engine_fails_clearly_without_ray():
 def test_a_manifest_from_before_a_new_config_field_still_resumes(built, tmp_path):
     """A field added later (here expert_margin_m) takes its default in the stored config."""
     cfg, d1, _ = built
-    d = str(tmp_path / "ds")
-    shutil.copytree(d1, d)
-    path = os.path.join(d, MANIFEST_NAME)
-    with open(path) as f:
-        m = json.load(f)
-    del m["config"]["expert_margin_m"]
-    with open(path, "w") as f:
-        json.dump(m, f)
+    d = _copy_with_manifest(d1, str(tmp_path / "ds"),
+                            lambda m: m["config"].pop("expert_margin_m"))
     m = build_dataset(d, cfg, workers=1, progress=False)
     assert m["runs"][-1]["maps"] == 0
     with pytest.raises(DatasetError, match="another config"):
