@@ -122,7 +122,7 @@ class AStarPlanner:
                 search.forbid_start(chain[0][0])
             blocked.update(e for e in bad if e is not None)
         raise PlanningFailure("no valid path after %d repairs" % self.cfg.max_repairs,
-                       {"expansions": search.expansions})
+                              {"expansions": search.expansions})
 
     def _snap_to_goal(self, emap, task, xy, yaw):
         """Append one last segment onto the exact goal pose when it is valid."""
@@ -161,9 +161,10 @@ class _Search:
         self._move_cost = self._move_costs()
         self._starts = self._start_vertices()
         if not self._starts:
-            raise PlanningFailure("no lattice vertex near the start can be reached: the start is too "
-                           "close to obstacles, or on a slope along the payload axis steeper "
-                           "than the lattice's planar mount span allows (about 13 deg)")
+            raise PlanningFailure("no lattice vertex near the start can be reached: the start "
+                                  "is too close to obstacles, or on a slope along the payload "
+                                  "axis steeper than the lattice's planar mount span allows "
+                                  "(about 13 deg)")
 
     # state = ((b * 2 + m) * ny + jy) * nx + jx
     def decode(self, s: int) -> Tuple[int, int, int, int]:
@@ -326,8 +327,8 @@ class _Search:
                 parent[s] = (frm, via)
             self.expansions += 1
             if self.expansions % 256 == 0 and clock() > deadline:
-                raise PlanningFailure("time budget exceeded after %d expansions" % self.expansions,
-                               {"expansions": self.expansions})
+                raise PlanningFailure("time budget exceeded after %d expansions"
+                                      % self.expansions, {"expansions": self.expansions})
             b, m, jy, jx = self.decode(s)
             cx, cy = ox + jx * step, oy + jy * step
             if math.hypot(cx - gx, cy - gy) <= tol and (
@@ -355,7 +356,8 @@ class _Search:
                     g[ns] = gn
                     heapq.heappush(heap, (gn + h(nb, njy, njx), gn, ns, s, k))
         raise PlanningFailure("no path: the search lattice was exhausted (%d expansions)"
-                       % self.expansions, {"expansions": self.expansions, "exhausted": True})
+                              % self.expansions,
+                              {"expansions": self.expansions, "exhausted": True})
 
     def path(self, chain: List[Tuple[int, int]]):
         """Robots' xy [L, 2, 2], actual headings [L, 2], and the (state, move) of each segment

@@ -500,9 +500,9 @@ class DQNPlanner:
                     allowed[k] = False
             info["masked"] += int(N_ACTIONS - allowed.sum())
             if not allowed.any():
-                raise PlanningFailure("dead end after %d steps at (%.2f, %.2f): every action collides "
-                               "or returns to a visited state" % (step, state.center[0, 0],
-                                                                  state.center[0, 1]), info)
+                raise PlanningFailure("dead end after %d steps at (%.2f, %.2f): every action "
+                                      "collides or returns to a visited state"
+                                      % (step, state.center[0, 0], state.center[0, 1]), info)
             a = int(np.argmax(np.where(allowed, q, -np.inf)))
             state = succ.pick(np.array([a]))
             visited.add(keys[a])
@@ -530,7 +530,8 @@ class DQNPlanner:
         xys, yaws = [xy[0]], [yaw0[0]]
         if np.abs(angle_diff(target, yaw0[0])).max() > 1e-9:
             if check_segments(emap, geom, xy, yaw0, xy, target[None]).violations[0]:
-                raise PlanningFailure("cannot turn the robots onto the side-by-side line at the start")
+                raise PlanningFailure("cannot turn the robots onto the side-by-side line at "
+                                      "the start")
             xys.append(xy[0])
             yaws.append(target)
         return xys, yaws, float(target[0])
@@ -543,7 +544,7 @@ class DQNPlanner:
         info = dict(info, states=len(times))
         if not check.valid:
             raise PlanningFailure("the rollout reached the goal but its plan is invalid: %s"
-                           % "; ".join(check.reasons), info)
+                                  % "; ".join(check.reasons), info)
         return plan, info
 
     def _key(self, state: TeamStates) -> Tuple[int, int, int, int]:

@@ -358,8 +358,8 @@ class _Tree:
         if not self.goal_nodes:
             why = ("time budget exceeded" if self.iterations < cfg.max_iterations
                    else "iteration cap reached")
-            raise PlanningFailure("%s after %d iterations (%d nodes) without reaching the goal"
-                           % (why, self.iterations, self.n), info)
+            raise PlanningFailure("%s after %d iterations (%d nodes) without reaching the "
+                                  "goal" % (why, self.iterations, self.n), info)
         best = min(self.goal_nodes, key=lambda k: self.cost[k])
         xy, yaw = self.path(best)
         info.update({"cost": float(self.cost[best]), "states": len(xy)})
