@@ -261,12 +261,17 @@ def _feasibility(reference: Planner, emap, geom, task, budget: float) -> str:
     return "unknown"
 
 
-def _fallback(row: Row) -> bool:
+def _info(row: Row) -> Dict[str, Any]:
+    """The row's planner ``info`` ({} when it is not a JSON object)."""
     try:
         info = json.loads(row.info)
     except ValueError:
-        return False
-    return isinstance(info, dict) and bool(info.get("fallback"))
+        return {}
+    return info if isinstance(info, dict) else {}
+
+
+def _fallback(row: Row) -> bool:
+    return bool(_info(row).get("fallback"))
 
 
 def _ratios(rows: List[Row], astar: Dict[Tuple[int, int], Row]) -> Dict[str, float]:
@@ -334,11 +339,8 @@ def _source(row: Row) -> str:
     """What produced a valid plan, from its ``info``: ``source`` (the cqtd planner's sample,
     route, repair or astar), with "with margin" / "without margin" when ``fallback_margin``
     says which search found it; "" when the planner does not say."""
-    try:
-        info = json.loads(row.info)
-    except ValueError:
-        return ""
-    if not isinstance(info, dict) or not info.get("source"):
+    info = _info(row)
+    if not info.get("source"):
         return ""
     label = str(info["source"])
     if "fallback_margin" in info:
