@@ -156,6 +156,21 @@ def test_sampler_with_exact_noise_returns_the_clean_trajectory(steps):
     assert torch.allclose(out, x0, atol=1e-3)  # float32 / sqrt(abar_99) amplifies rounding
 
 
+def test_a_warm_start_runs_only_the_late_steps_and_keeps_the_schedule():
+    s = DiffusionSchedule(ScheduleConfig())
+    x0 = torch.rand(2, 16, 8, generator=torch.Generator().manual_seed(3)) * 1.6 - 0.8
+    oracle = OracleDenoiser(x0, s)
+    seen = []
+    denoise = oracle.denoise
+    oracle.denoise = lambda x, k, code: seen.append(k) or denoise(x, k, code)
+    out = conditional_sample(oracle, condition(2), x0.shape, s, steps=10,
+                             generator=torch.Generator().manual_seed(0),
+                             x_init=torch.zeros_like(x0), init_step=40)
+    assert seen and max(seen) <= 40 and seen == sorted(seen, reverse=True)
+    assert len(s.timesteps) == 10                 # the schedule itself is left as it was
+    assert torch.allclose(out, x0, atol=1e-3)     # the exact denoiser still lands on S_0
+
+
 #: Recorded once (torch 2.13 CPU) from the tiny seeded model; any change to the network, the
 #: schedule or the sampler's arithmetic moves them.
 #: tiny_model(0).denoise(randn seed 5, k = 50, code of condition(2)): eps[0, 0, :]

@@ -240,7 +240,6 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
         timesteps = [k for k in timesteps if k <= init_step] or timesteps[-1:]
         k0 = torch.full((x.shape[0],), timesteps[0], dtype=torch.long, device=x.device)
         x = schedule.add_noise(x_init.to(x.dtype), x, k0)
-        schedule.timesteps = timesteps
     n = len(timesteps)
     for i, k in enumerate(timesteps):
         if inpaint is not None:
