@@ -80,6 +80,32 @@ def test_feed_forward_is_segment_displacement_over_dt_in_the_body_frame():
         np.testing.assert_allclose(ref.velocity[:, 2], expected[k][:, 2], atol=1e-12)
 
 
+def test_preview_takes_the_velocity_ahead_in_the_frame_of_now():
+    rng = np.random.default_rng(3)
+    plan = random_plan(rng)
+    xy, yaw, times = plan.robots_xy, plan.robot_yaw, plan.times
+    t = times[1] - 0.1                        # 0.1 s before the corner at state 1
+    now, ahead = sample_plan(plan, t), sample_plan(plan, t, preview=0.3)
+    np.testing.assert_array_equal(ahead.xy, now.xy)      # the position is not previewed
+    np.testing.assert_array_equal(ahead.yaw, now.yaw)
+    assert ahead.segment == now.segment == 0
+    v_world = (xy[2] - xy[1]) / (times[2] - times[1])    # segment 1's world velocity ...
+    c, s = np.cos(now.yaw), np.sin(now.yaw)               # ... in the body frame of now
+    back = np.stack([c * ahead.velocity[:, 0] - s * ahead.velocity[:, 1],
+                     s * ahead.velocity[:, 0] + c * ahead.velocity[:, 1]], axis=-1)
+    np.testing.assert_allclose(back, v_world, atol=1e-12)
+    np.testing.assert_allclose(ahead.velocity[:, 2],
+                               angle_diff(yaw[2], yaw[1]) / (times[2] - times[1]), atol=1e-12)
+    within = sample_plan(plan, times[0] + 0.01, preview=0.05)   # still segment 0 ahead
+    np.testing.assert_allclose(within.velocity, sample_plan(plan, times[0] + 0.01).velocity)
+    # the end is previewed too: no feed-forward once t + preview reaches it
+    assert sample_plan(plan, plan.duration - 0.1, preview=0.2).stationary
+    assert not sample_plan(plan, plan.duration - 0.1).stationary
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="preview"):
+            sample_plan(plan, t, preview=bad)
+
+
 def test_one_state_plan_and_distance():
     plan = Plan(np.array([0.0]), np.array([[[1.0, 2.0], [1.0, 3.2]]]), np.array([[0.5, 0.5]]))
     ref = sample_plan(plan, 3.0)

@@ -35,6 +35,9 @@ gains:
                           # default 0.2, range (0, 10]
   feed_forward: true      # add the plan's segment velocity (scaled by the progress rate);
                           # default true
+  feed_forward_preview: 0.15 # s, the feed-forward is the plan's velocity this far ahead (times
+                          # the progress rate), so a corner is begun before the legs' lag
+                          # (~0.15 s) would overshoot it; default 0.15, range [0, 2]
   goal_tolerance_xy: 0.03 # m, zero command when this close to a reference that holds still;
                           # default 0.03, range [0, 0.5]
   goal_tolerance_yaw: 0.03 # rad, the same for the heading; default 0.03, range [0, 0.5]

@@ -335,7 +335,8 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
             if progress is not None:
                 t_ref = extrapolate_t_ref(progress[0], progress[1], progress[3], now,
                                           cfg.progress_timeout)
-                ref = sample_plan(plan, progress[0] if t_ref is None else t_ref)
+                ref = sample_plan(plan, progress[0] if t_ref is None else t_ref,
+                                  cfg.gains.feed_forward_preview * max(0.0, progress[1]))
             for i in range(2):
                 pose = fused[i]
                 pose_ok = pose is not None and now - fused_at[i] <= cfg.pose_timeout  # type: ignore

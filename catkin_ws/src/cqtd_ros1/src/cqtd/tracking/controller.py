@@ -6,7 +6,9 @@ at every control step:
 
     e      = (R(theta)^T (r_xy - p_xy), wrap(r_theta - theta))      body-frame error (m, m, rad)
     u_ff   = R(r_theta - theta) v_ff                                feed-forward, re-expressed in
-                                                                    the robot's body frame
+                                                                    the robot's body frame (the
+                                                                    caller samples v_ff
+                                                                    ``feed_forward_preview`` ahead)
     u      = u_ff + K_p e + k_i I + k_d (u_ff' - v_meas)            PID (Eq. 5: track the plan)
     cmd    = u / max(1, max_j |u_j| / u_max_j)                      Eq. 6: anisotropic limits,
                                                                     direction kept
@@ -43,6 +45,9 @@ class TrackerConfig(StrictModel):
     integral_limit: float = Field(0.2, gt=0.0, le=10.0,
                                   description="m s (rad s for yaw), |integral of error| per axis")
     feed_forward: bool = Field(True, description="add the plan's segment velocity")
+    feed_forward_preview: float = Field(
+        0.15, ge=0.0, le=2.0, description="s, the feed-forward is the plan's velocity this far "
+                                        "ahead (times the progress rate): the legs' lag")
     goal_tolerance_xy: float = Field(0.03, ge=0.0, le=0.5,
                                      description="m, zero command within this of a still reference")
     goal_tolerance_yaw: float = Field(0.03, ge=0.0, le=0.5,

@@ -7,6 +7,12 @@ constant world-frame velocity (displacement / dt, heading change / dt) expressed
 frame of its *reference heading* at ``t``; at a segment's start that is exactly the body-frame
 velocity of SPEC 5.2 (``cqtd.team.timing.segment_velocities``). At and after the plan's end the
 reference holds the last state and the feed-forward is zero.
+
+The feed-forward may *preview* the plan: ``sample_plan(plan, t, preview)`` takes the world-frame
+velocity of the segment at ``t + preview`` (still expressed in the body frame of the reference
+heading at ``t``). The legs follow a command with a lag (CHAMP's smoother and the gait, ~0.15 s);
+a feed-forward that far ahead starts each change of direction that much earlier, so the robot
+rounds a plan's corner on both sides of it instead of overshooting it on the outside.
 """
 
 import math
@@ -30,7 +36,8 @@ class Reference:
         xy: [2, 2] robots' reference (x, y), m, map frame.
         yaw: [2] robots' reference headings, rad, wrapped into [-pi, pi).
         velocity: [2, 3] feed-forward (v_x m/s, v_y m/s, omega rad/s) per robot, in the body
-            frame of its reference heading; zeros at and after the plan's end.
+            frame of its reference heading: the plan's velocity at ``t`` plus the preview;
+            zeros from the plan's end on.
     """
 
     t: float
@@ -45,17 +52,22 @@ class Reference:
         return not bool(np.any(self.velocity))
 
 
-def sample_plan(plan: Plan, t: float) -> Reference:
-    """The reference of both robots at ``t`` s along ``plan`` (``t`` clamped to [0, duration]).
+def sample_plan(plan: Plan, t: float, preview: float = 0.0) -> Reference:
+    """The reference of both robots at ``t`` s along ``plan`` (``t`` clamped to [0, duration]),
+    its feed-forward velocity that of the plan at ``t + preview`` (s of plan time, >= 0; zero
+    once that is at or after the plan's end).
 
     Raises:
-        ValueError: the plan has no states or ``t`` is not finite.
+        ValueError: the plan has no states, ``t`` is not finite, or ``preview`` is negative or
+            not finite.
     """
     times = np.asarray(plan.times, dtype=np.float64)
     if len(times) == 0:
         raise ValueError("cannot sample an empty plan")
     if not math.isfinite(t):
         raise ValueError("reference time %r is not finite" % (t,))
+    if not (math.isfinite(preview) and preview >= 0.0):
+        raise ValueError("feed-forward preview %r must be finite and >= 0" % (preview,))
     xy = np.asarray(plan.robots_xy, dtype=np.float64)
     yaw = np.asarray(plan.robot_yaw, dtype=np.float64)
     t = min(max(float(t), 0.0), float(times[-1]))
@@ -70,14 +82,18 @@ def sample_plan(plan: Plan, t: float) -> Reference:
     ref_xy = (1.0 - s) * xy0 + s * xy1                                   # exact at s = 0 and 1
     ref_yaw = wrap_angle(yaw[seg + 1] if s >= 1.0 else yaw[seg] + s * dyaw)
 
-    if t >= float(times[-1]):
+    t_ff = t + float(preview)
+    if t_ff >= float(times[-1]):
         velocity = np.zeros((2, 3))
     else:
-        v_world = (xy1 - xy0) / dt                                       # [2, 2]
+        ff = seg if t_ff < float(times[seg + 1]) else int(np.clip(
+            np.searchsorted(times, t_ff, side="right") - 1, 0, len(times) - 2))
+        dt_ff = float(times[ff + 1] - times[ff])
+        v_world = (xy[ff + 1] - xy[ff]) / dt_ff                          # [2, 2]
         c, sn = np.cos(ref_yaw), np.sin(ref_yaw)
         velocity = np.stack([c * v_world[:, 0] + sn * v_world[:, 1],
                              -sn * v_world[:, 0] + c * v_world[:, 1],
-                             dyaw / dt], axis=-1)
+                             angle_diff(yaw[ff + 1], yaw[ff]) / dt_ff], axis=-1)
     return Reference(t, seg, ref_xy, ref_yaw, velocity)
 
 
