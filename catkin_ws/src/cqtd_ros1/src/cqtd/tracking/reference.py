@@ -86,8 +86,7 @@ def sample_plan(plan: Plan, t: float, preview: float = 0.0) -> Reference:
     if t_ff >= float(times[-1]):
         velocity = np.zeros((2, 3))
     else:
-        ff = seg if t_ff < float(times[seg + 1]) else int(np.clip(
-            np.searchsorted(times, t_ff, side="right") - 1, 0, len(times) - 2))
+        ff = int(np.searchsorted(times, t_ff, side="right")) - 1         # seg when no preview
         dt_ff = float(times[ff + 1] - times[ff])
         v_world = (xy[ff + 1] - xy[ff]) / dt_ff                          # [2, 2]
         c, sn = np.cos(ref_yaw), np.sin(ref_yaw)
