@@ -117,6 +117,59 @@ def test_stretching_the_payload_fires_stop_on_both_robots(geom):
     assert "STOP" in r.message
 
 
+def corner_plan(geom):
+    """2 m forward along +x, then (a 90 deg corner of the path, headings kept) 1.5 m to the left."""
+    forward = np.stack([np.linspace(2.0, 4.0, 9), np.full(9, 4.0)], axis=1)
+    left = np.stack([np.full(6, 4.0), np.linspace(4.25, 5.5, 6)], axis=1)
+    centre = np.concatenate([forward, left])
+    xy = np.stack([centre + [0.0, 0.6], centre - [0.0, 0.6]], axis=1)
+    yaw = np.zeros((len(xy), 2))
+    return Plan(parametrise(xy, yaw, geom.velocity_limits), xy, yaw)
+
+
+def path_deviation(truth_xy, plan):
+    """The largest distance (m) of either robot's true position from its planned polyline."""
+    worst = 0.0
+    for i in range(2):
+        a, b = plan.robots_xy[:-1, i], plan.robots_xy[1:, i]
+        ab = b - a
+        p = truth_xy[:, i][:, None, :]
+        u = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab ** 2).sum(-1), 1e-12), 0.0, 1.0)
+        d = np.linalg.norm(p - (a + u[..., None] * ab), axis=-1).min(axis=1)
+        worst = max(worst, float(d.max()))
+    return worst
+
+
+def test_the_previewed_feed_forward_rounds_a_corner_closer(geom, monkeypatch):
+    """The legs lag the command: without preview the robots overshoot the corner on its
+    outside (~12 cm here); the default preview begins the turn early and keeps them nearer
+    the path (~6 cm)."""
+    import cqtd.execution
+    truth = []
+    judge = cqtd.execution._judge
+
+    def capture(emap, geom_, task_, cfg, tol, xy, yaw, *rest):
+        truth.append(xy)
+        return judge(emap, geom_, task_, cfg, tol, xy, yaw, *rest)
+
+    monkeypatch.setattr(cqtd.execution, "_judge", capture)
+    plan = corner_plan(geom)
+    corner = straight_task((2.0, 4.0), (4.0, 5.5), PSI)
+    quiet = {"slip": 0.0, "velocity_noise_xy": 0.0, "velocity_noise_yaw": 0.0,
+             "pose_noise_xy": 0.0, "pose_noise_yaw": 0.0}
+    deviation = {}
+    for preview in (0.0, None):
+        cfg = ExecutionConfig.model_validate({"sim": quiet} if preview is None else
+                                             {"sim": quiet,
+                                              "gains": {"feed_forward_preview": preview}})
+        r = execute_plan(flat_map(), geom, corner, plan, seed=5, config=cfg)
+        assert r.success, r.message
+        deviation[preview] = path_deviation(truth[-1], plan)
+    assert ExecutionConfig().gains.feed_forward_preview > 0.0
+    assert deviation[None] < 0.6 * deviation[0.0], deviation
+    assert deviation[None] < 0.08, deviation      # a square corner at full speed
+
+
 def test_execution_is_deterministic_per_seed(geom, astar_plan):
     a = execute_plan(flat_map(), geom, task(), astar_plan, seed=11)
     b = execute_plan(flat_map(), geom, task(), astar_plan, seed=11)
