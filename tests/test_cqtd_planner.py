@@ -168,10 +168,33 @@ def test_the_fallback_plans_with_the_margin_first(tiny_model):
     assert res.success and res.info["source"] == "astar" and res.info["fallback_margin"]
     # valid for the true team, and with room for tracking error around it
     assert check_plan(emap, GEOM, task, res.plan).valid
-    assert check_plan(emap, GEOM.widened(cfg.margin_m), task, res.plan).valid
-    # without a margin the search is the plain astar's
-    plain = CQTDPlanner(GEOM, cfg.model_copy(update={"margin_m": 0.0})).plan(emap, task, 30.0)
+    assert res.info["fallback_margin_m"] == cfg.fallback_margins_m[0] == 0.10
+    assert check_plan(emap, GEOM.widened(0.10), task, res.plan).valid
+    # without margins the search is the plain astar's
+    plain = CQTDPlanner(GEOM, cfg.model_copy(update={"fallback_margins_m": []})).plan(
+        emap, task, 30.0)
     assert plain.success and plain.info["fallback_margin"] is False
+    assert plain.info["fallback_margin_m"] == 0.0
+
+
+def test_the_fallback_tries_smaller_margins_in_turn(tiny_model):
+    """A 0.6 m gap: the team passes in line; widened by 0.5 m (robots 0.8 m wide) it cannot,
+    widened by 0.1 m it can: the second margin's plan is returned."""
+    emap = wall_map(gap=0.6)
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    cfg = CQTDConfig(model_dir=tiny_model, repair_candidates=0, route_candidate=False,
+                     fallback_margins_m=[0.1, 0.5], fallback_margin_share=0.9)
+    res = CQTDPlanner(GEOM, cfg).plan(emap, task, 60.0)
+    assert res.success and res.info["source"] == "astar", res.message
+    assert res.info["fallback_margin"] and res.info["fallback_margin_m"] == 0.1
+    assert check_plan(emap, GEOM.widened(0.1), task, res.plan).valid
+    assert not check_plan(emap, GEOM.widened(0.5), task, res.plan).valid
+    # the largest margin goes first, whatever the order given
+    wide = CQTDPlanner(GEOM, cfg.model_copy(update={"fallback_margins_m": [0.05, 0.2]})).plan(
+        wall_map(gap=2.0), task, 60.0)
+    assert wide.success and wide.info["fallback_margin_m"] == 0.2
+    with pytest.raises(ValueError, match="fallback margins"):
+        CQTDConfig(fallback_margins_m=[0.1, -0.05])
 
 
 def test_the_coarse_route_is_a_candidate_and_named_when_it_wins(tiny_model):

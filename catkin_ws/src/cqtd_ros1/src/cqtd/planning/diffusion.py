@@ -25,10 +25,11 @@ One ``plan`` call:
    ``repair_iters`` gradient steps on the same costs plus a smoothness term, endpoints held,
    and are checked again.
 6. **Fallback**: still nothing valid -> ``astar`` with the remaining budget, first on the
-   geometry widened by ``margin_m`` (at most ``fallback_margin_share`` of what is left; its
-   plan is still checked with the true geometry), then on the true one; the result's
-   ``info["fallback"]`` says so (``"astar"``, with ``info["fallback_margin"]`` true when the
-   widened search found it), and ``info["source"]`` names what produced the returned plan
+   geometry widened by each of ``fallback_margins_m`` in turn (each search at most
+   ``fallback_margin_share`` of what is left; its plan is still checked with the true
+   geometry), then on the true one; the result's ``info["fallback"]`` says so (``"astar"``,
+   with ``info["fallback_margin"]`` true when a widened search found it and
+   ``info["fallback_margin_m"]`` its margin, 0 for the true geometry), and ``info["source"]`` names what produced the returned plan
    (``"sample"``, ``"route"``, ``"repair"`` or ``"astar"``). The expert's plans are
    shortest paths that graze obstacles; with the margin the robots' tracking error (a few cm)
    no longer touches them when the plan is driven.
@@ -49,7 +50,7 @@ from typing import Any, Dict, List, Literal, Optional, Tuple
 
 import numpy as np
 import torch
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from cqtd.calibration import TeamGeometry
 from cqtd.checking.checker import check_plan
@@ -104,10 +105,12 @@ class CQTDConfig(StrictModel):
                                                     "as a candidate; chosen: source 'route'")
     margin_m: float = Field(0.10, ge=0.0, le=0.5,
                             description="m added to footprints and payload width when "
-                                        "preferring candidates, and for the first fallback "
-                                        "search: room for tracking error")
+                                        "preferring candidates: room for tracking error")
+    fallback_margins_m: List[float] = Field(
+        [0.10], max_length=8, description="m, the fallback searches the team widened by each "
+                                          "of these in turn (largest first), then the true team")
     fallback_margin_share: float = Field(0.5, ge=0.0, le=1.0,
-                                         description="share of the remaining budget the "
+                                         description="share of the remaining budget each "
                                                      "widened fallback search may use")
     margin_checks: int = Field(3, ge=0, le=1024,
                                description="valid candidates checked with the margin at most")
@@ -117,6 +120,14 @@ class CQTDConfig(StrictModel):
     max_legs: int = Field(20, ge=1, le=1000, description="receding-horizon legs at most")
     seed: int = Field(0, ge=0, description="seeds the sampler (per task: seed + task index)")
     torch_threads: int = Field(0, ge=0, le=256, description="0 = leave torch's setting")
+
+    @field_validator("fallback_margins_m")
+    @classmethod
+    def _margins_in_range(cls, v: List[float]) -> List[float]:
+        bad = [m for m in v if not 0.0 <= m <= 0.5]
+        if bad:
+            raise ValueError("fallback margins must be in [0, 0.5] m, got %s" % bad)
+        return v
 
 
 class _Leg:
@@ -150,7 +161,7 @@ class CQTDPlanner:
         self.weights = CostWeights()
         self._wide = geometry.widened(self.config.margin_m) if self.config.margin_m > 0 \
             else None
-        self._fallback = None  # type: Optional[Dict[bool, Any]]
+        self._fallback = {}  # type: Dict[float, Any]
         # torch imports its compiler stack on the first optimizer built (~2 s): pay for it
         # here, at load time, not inside the first plan that needs a repair.
         torch.optim.Adam([torch.zeros(1, requires_grad=True)])
@@ -180,28 +191,31 @@ class CQTDPlanner:
         return PlanResult(True, plan, elapsed, msg if source == "astar" else "", info)
 
     # ------------------------------------------------------------------ internals
-    def _astar(self, wide: bool = False):
-        """The fallback ``astar`` on the true geometry, or (``wide``) the widened one."""
-        if self._fallback is None:
+    def _astar(self, margin_m: float = 0.0):
+        """The fallback ``astar`` on the team widened by ``margin_m`` (0: the true team)."""
+        if margin_m not in self._fallback:
             from cqtd.planning.astar import AStarPlanner
-            self._fallback = {False: AStarPlanner(self.geom)}
-            if self._wide is not None:
-                self._fallback[True] = AStarPlanner(self._wide)
-        return self._fallback[wide]
+            self._fallback[margin_m] = AStarPlanner(
+                self.geom.widened(margin_m) if margin_m > 0 else self.geom)
+        return self._fallback[margin_m]
 
     def _fallback_plan(self, emap: ElevationMap, task: Task, t0: float, budget: float,
                        info: Dict[str, Any]) -> PlanResult:
-        """``astar`` with margin (a share of the budget left), then without."""
-        left = budget - (self.clock() - t0)
-        if self._wide is not None and self.config.fallback_margin_share > 0.0:
-            res = self._astar(wide=True).plan(emap, task,
-                                              self.config.fallback_margin_share * left)
+        """``astar`` with each margin in turn (a share of the budget left each), then
+        without."""
+        share = self.config.fallback_margin_share
+        for margin in sorted((m for m in self.config.fallback_margins_m if m > 0 and share > 0),
+                             reverse=True):
+            left = budget - (self.clock() - t0)
+            if left <= 0.0:
+                break
+            res = self._astar(margin).plan(emap, task, share * left)
             if res.success and res.plan is not None \
                     and check_plan(emap, self.geom, task, res.plan).valid:
-                info["fallback_margin"] = True
+                info["fallback_margin"], info["fallback_margin_m"] = True, margin
                 return res
-            left = budget - (self.clock() - t0)
-        info["fallback_margin"] = False
+        info["fallback_margin"], info["fallback_margin_m"] = False, 0.0
+        left = budget - (self.clock() - t0)
         if left <= 0.0:
             return PlanResult(False, None, self.clock() - t0, "time budget spent")
         return self._astar().plan(emap, task, left)
