@@ -29,10 +29,10 @@ One ``plan`` call:
    ``fallback_margin_share`` of what is left; its plan is still checked with the true
    geometry), then on the true one; the result's ``info["fallback"]`` says so (``"astar"``,
    with ``info["fallback_margin"]`` true when a widened search found it and
-   ``info["fallback_margin_m"]`` its margin, 0 for the true geometry), and ``info["source"]`` names what produced the returned plan
-   (``"sample"``, ``"route"``, ``"repair"`` or ``"astar"``). The expert's plans are
-   shortest paths that graze obstacles; with the margin the robots' tracking error (a few cm)
-   no longer touches them when the plan is driven.
+   ``info["fallback_margin_m"]`` its margin, 0 for the true geometry), and ``info["source"]``
+   names what produced the returned plan (``"sample"``, ``"route"``, ``"repair"`` or
+   ``"astar"``). The expert's plans are shortest paths that graze obstacles; with the margin
+   the robots' tracking error (a few cm) no longer touches them when the plan is driven.
 
 Goals farther than the window reaches are planned **receding-horizon**: a coarse 2-D route
 (Dijkstra over the robot-clearance field at ``route_cell_m``) gives sub-goals at most
