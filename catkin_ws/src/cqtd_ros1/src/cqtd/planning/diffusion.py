@@ -204,8 +204,9 @@ class CQTDPlanner:
         """``astar`` with each margin in turn (a share of the budget left each), then
         without."""
         share = self.config.fallback_margin_share
-        for margin in sorted((m for m in self.config.fallback_margins_m if m > 0 and share > 0),
-                             reverse=True):
+        margins = sorted((m for m in self.config.fallback_margins_m if m > 0), reverse=True) \
+            if share > 0 else []
+        for margin in margins:
             left = budget - (self.clock() - t0)
             if left <= 0.0:
                 break
