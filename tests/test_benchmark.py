@@ -10,8 +10,8 @@ import os
 
 import pytest
 
-from cqtd.benchmark import (Row, by_source, execution_seed, read_results, run_benchmark, summarise,
-                            write_results)
+from cqtd.benchmark import (BenchmarkResult, Row, by_source, execution_seed, read_results,
+                            run_benchmark, summarise, write_results)
 from cqtd.cli import main
 from cqtd.planning.astar import AStarPlanner
 from cqtd.planning.base import PlanResult
@@ -34,7 +34,8 @@ class FallbackPlanner:
     def plan(self, emap, task, time_budget_s):
         r = self.inner.plan(emap, task, time_budget_s)
         return PlanResult(r.success, r.plan, r.planning_time_s, r.message,
-                          dict(r.info, fallback="astar", source="astar", fallback_margin=True))
+                          dict(r.info, fallback="astar", source="astar", fallback_margin=True,
+                               fallback_margin_m=0.1))
 
 
 class NeverPlanner:
@@ -148,10 +149,21 @@ def test_written_results(run, tmp_path):
             assert f.read(8) == b"\x89PNG\r\n\x1a\n"
 
 
+def test_the_source_names_the_fallback_margin_and_reads_older_rows():
+    def row(task, info):
+        return Row(0, task, "s", "cqtd", True, True, 1.0, 10.0, 20.0, info=json.dumps(info))
+    rows = [row(0, {"source": "astar", "fallback_margin": True, "fallback_margin_m": 0.05}),
+            row(1, {"source": "astar", "fallback_margin": True}),     # before fallback_margin_m
+            row(2, {"source": "astar", "fallback_margin": False, "fallback_margin_m": 0.0}),
+            row(3, {"source": "repair"})]
+    assert sorted(by_source(BenchmarkResult(rows=rows))["cqtd"]) == [
+        "astar with 0.05 m margin", "astar with margin", "astar without margin", "repair"]
+
+
 def test_plans_by_source_and_the_report_from_the_csv(run, tmp_path, capsys):
     sources = by_source(run)
     assert list(sources) == ["fallbacky"]                  # astar and never name no source
-    cell = sources["fallbacky"]["astar with margin"]
+    cell = sources["fallbacky"]["astar with 0.10 m margin"]
     solved = [r for r in run.rows if r.planner == "fallbacky" and r.success]
     assert cell["plans"] == len(solved) and cell["executed"] == len(solved)
     assert cell["execution_success"] == sum(bool(r.executed) for r in solved)
@@ -159,7 +171,7 @@ def test_plans_by_source_and_the_report_from_the_csv(run, tmp_path, capsys):
     write_results(out, run, summarise(run, BUDGET_S), "cqtd benchmark test")
     with open(os.path.join(out, "table.md")) as f:
         table = f.read()
-    assert "| fallbacky | astar with margin | %d |" % len(solved) in table
+    assert "| fallbacky | astar with 0.10 m margin | %d |" % len(solved) in table
     # read back from the CSV: the same rows, and the same tables when written again
     again, budget, command = read_results(out)
     assert budget == BUDGET_S and command == "cqtd benchmark test"

@@ -337,14 +337,20 @@ def summarise(result: BenchmarkResult, time_budget_s: float) -> Dict[str, Dict[s
 
 def _source(row: Row) -> str:
     """What produced a valid plan, from its ``info``: ``source`` (the cqtd planner's sample,
-    route, repair or astar), with "with margin" / "without margin" when ``fallback_margin``
-    says which search found it; "" when the planner does not say."""
+    route, repair or astar), with "with 0.10 m margin" (``fallback_margin_m``; "with margin"
+    where older rows lack it) or "without margin" when ``fallback_margin`` says which search
+    found it; "" when the planner does not say."""
     info = _info(row)
     if not info.get("source"):
         return ""
     label = str(info["source"])
     if "fallback_margin" in info:
-        label += " with margin" if info["fallback_margin"] else " without margin"
+        if not info["fallback_margin"]:
+            label += " without margin"
+        elif "fallback_margin_m" in info:
+            label += " with %.2f m margin" % float(info["fallback_margin_m"])
+        else:
+            label += " with margin"
     return label
 
 
