@@ -197,7 +197,7 @@ def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainRe
             ", ".join("%.0f%% at step %d" % (100 * r, st) for st, r in result.closed_loop)
             if result.closed_loop else "not run"),
         "- planning success on the held-out test tasks: see the benchmark section below "
-        "(added by the benchmark run) and the README.", ""]
+        "(copied from `cqtd benchmark` results) and the README.", ""]
     return "\n".join(lines)
 
 
