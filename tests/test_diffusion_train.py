@@ -148,6 +148,70 @@ def test_bad_training_data_is_a_clear_error(tmp_path):
         train(config(steps=1, batch_size=16), data, None, str(tmp_path), progress=False)
 
 
+def test_init_from_starts_from_the_checkpoint_and_keeps_its_normaliser(trained, tmp_path):
+    result, _ = trained
+    short = dict(steps=20, batch_size=8, checkpoint_every=10, val_every=1000)
+    data = straight_lines(64, seed=3)
+    data["traj"][:, :, :2] *= 2.0  # other position ranges: a refit normaliser would differ
+    out = str(tmp_path / "tuned")
+    tuned = train(config(**short), data, None, out, progress=False,
+                  init_from=result.checkpoint_dir)
+    scratch = train(config(**short), data, None, str(tmp_path / "scratch"), progress=False)
+    assert tuned.init_from == result.checkpoint_dir and scratch.init_from == ""
+    assert tuned.start_step == 0 and len(tuned.losses) == 20
+    assert np.mean(tuned.losses[:5]) < 0.7 * np.mean(scratch.losses[:5])
+    # one step at a negligible learning rate: the shipped (EMA) weights are the init's
+    still = train(config(steps=1, batch_size=8, lr=1e-12, val_every=1000), data, None,
+                  str(tmp_path / "still"), progress=False, init_from=result.checkpoint_dir)
+    a = torch.load(os.path.join(result.checkpoint_dir, "model.pt"), weights_only=True)
+    b = torch.load(os.path.join(still.checkpoint_dir, "model.pt"), weights_only=True)
+    assert all(torch.allclose(a[k].float(), b[k].float(), atol=1e-6) for k in a)
+    with open(os.path.join(result.checkpoint_dir, "normalizer.json")) as f:
+        original = f.read()
+    with open(os.path.join(out, "model", "normalizer.json")) as f:
+        assert f.read() == original
+    ckpt = load_checkpoint(tuned.checkpoint_dir)
+    assert ckpt.config.training["init_from"] == result.checkpoint_dir
+    assert "initial weights: the EMA model of `%s`" % result.checkpoint_dir in ckpt.card
+    assert "initial weights: random" in load_checkpoint(scratch.checkpoint_dir).card
+    # a resume continues the same run and keeps the record
+    resumed = train(config(**dict(short, steps=30)), data, None, out, progress=False)
+    assert resumed.start_step == 20 and resumed.init_from == result.checkpoint_dir
+    assert "initial weights: the EMA model of" in load_checkpoint(resumed.checkpoint_dir).card
+
+
+def test_init_from_a_checkpoint_that_does_not_fit_is_a_clear_error(trained, tmp_path):
+    result, _ = trained
+    data = straight_lines(16)
+    other = TINY.model_copy(update={"down_dims": [16, 16]})
+    with pytest.raises(TrainError, match="its model config differs from this run's in "
+                                         "down_dims"):
+        train(config(steps=2, batch_size=8, model=other), data, None, str(tmp_path / "a"),
+              progress=False, init_from=result.checkpoint_dir)
+    with pytest.raises(TrainError, match="normalizer_mode meanstd"):
+        train(config(steps=2, batch_size=8, normalizer_mode="meanstd"), data, None,
+              str(tmp_path / "b"), progress=False, init_from=result.checkpoint_dir)
+    with pytest.raises(TrainError, match="init-from: .*no such checkpoint folder"):
+        train(config(steps=2, batch_size=8), data, None, str(tmp_path / "c"), progress=False,
+              init_from=str(tmp_path / "nothing"))
+
+
+def test_cli_init_from_takes_the_checkpoints_architecture(trained, tmp_path, monkeypatch,
+                                                          capsys):
+    result, _ = trained
+    splits = {"train": straight_lines(32), "validation": straight_lines(8, seed=1)}
+    monkeypatch.setattr(train_module, "_load_split", lambda d, split: splits[split])
+    out = str(tmp_path / "run")
+    args = ["--data", str(tmp_path), "--out", out, "--steps", "3", "--batch", "8",
+            "--no-progress", "--init-from", result.checkpoint_dir]
+    assert train_module.main(args) == 0
+    ckpt = load_checkpoint(os.path.join(out, "model"))
+    assert ckpt.config.model == TINY and ckpt.config.training["init_from"] == result.checkpoint_dir
+    assert train_module.main(["--data", str(tmp_path), "--out", str(tmp_path / "r2"),
+                              "--init-from", str(tmp_path / "nothing")]) == 2
+    assert "init-from:" in capsys.readouterr().err
+
+
 # ----------------------------------------------------------------------------- loading errors
 
 

@@ -16,7 +16,14 @@ Runs on cuda when available, else cpu. Under ``torchrun`` (WORLD_SIZE > 1) it jo
 group, each rank draws its own part of every epoch (DistributedSampler) and gradients are
 averaged by DistributedDataParallel; rank 0 alone writes files.
 
-CLI: ``python -m cqtd.learning.train --data DIR --out DIR [--steps N] [--batch B] [--resume]``.
+A run can start from a trained checkpoint folder instead of random weights (``init_from``,
+``--init-from``: fine-tuning the shipped model on new data on a machine that does not hold its
+training state): its weights start both the model and the EMA, its normaliser is kept, the
+optimiser and the step count start afresh, and its model, schedule and height window must be
+the run's.
+
+CLI: ``python -m cqtd.learning.train --data DIR --out DIR [--steps N] [--batch B] [--resume]
+[--init-from CHECKPOINT_DIR]``.
 """
 
 import argparse
@@ -36,7 +43,8 @@ from pydantic import Field, ValidationError
 
 from cqtd.config import StrictModel
 from cqtd.io.atomic import replacing
-from cqtd.learning.checkpoint import (Checkpoint, CheckpointConfig, ConditionConfig,
+from cqtd.learning.checkpoint import (Checkpoint, CheckpointConfig, CheckpointError,
+                                      ConditionConfig, load_checkpoint, read_config,
                                       save_checkpoint)
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser, parameter_counts
 from cqtd.learning.normalizer import Normalizer
@@ -78,7 +86,8 @@ class TrainConfig(StrictModel):
 @dataclass
 class TrainResult:
     """What a run did. losses: the training loss of every step from 0 (resumed runs included);
-    val_losses: (step, EMA model's validation loss); steps_per_s: this process's rate."""
+    val_losses: (step, EMA model's validation loss); steps_per_s: this process's rate;
+    init_from: the checkpoint folder the weights started from ("" = random)."""
 
     checkpoint_dir: str
     start_step: int
@@ -88,6 +97,7 @@ class TrainResult:
     closed_loop: List[Tuple[int, float]] = field(default_factory=list)
     steps_per_s: float = 0.0
     device: str = "cpu"
+    init_from: str = ""
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -183,6 +193,8 @@ def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainRe
         "## Training run",
         "- steps: %d (this run from step %d), batch %d per process x %d process(es)"
         % (result.step, result.start_step, config.batch_size, world),
+        "- initial weights: %s" % ("the EMA model of `%s` (its normaliser kept)"
+                                   % result.init_from if result.init_from else "random"),
         "- Adam lr %g, weight decay %g, grad clip %g, EMA decay %g, seed %d"
         % (config.lr, config.weight_decay, config.grad_clip, config.ema_decay, config.seed),
         "- device: %s; this run: %.0f s wall, %.2f steps/s" % (result.device, wall_s,
@@ -211,7 +223,8 @@ def _fmt(values: Sequence[float]) -> str:
 def train(config: TrainConfig, train_samples: Dict[str, np.ndarray],
           val_samples: Optional[Dict[str, np.ndarray]], out_dir: str, resume: bool = True,
           progress: bool = True, device=None,
-          closed_loop: Optional[Callable[[Checkpoint], float]] = None) -> TrainResult:
+          closed_loop: Optional[Callable[[Checkpoint], float]] = None,
+          init_from: Optional[str] = None) -> TrainResult:
     """Train (or resume training) up to ``config.steps`` steps; returns what the run did.
 
     samples: {"height" (N, 2, W, W), "start" (N, 3), "goal" (N, 4), "traj" (N, L, C)} raw
@@ -219,7 +232,8 @@ def train(config: TrainConfig, train_samples: Dict[str, np.ndarray],
     it exists (else a fresh start overwrites it). device: None picks cuda if available, else cpu.
     closed_loop: every ``config.closed_loop_every`` steps, called with the EMA model as a
     ``Checkpoint`` (on the CPU copy); returns the fraction of validation tasks it planned
-    validly, logged as ``closed_loop_valid``.
+    validly, logged as ``closed_loop_valid``. init_from: a checkpoint folder whose weights
+    and normaliser a fresh start takes (a resumed state already holds them).
     """
     import torch.distributed as dist
 
@@ -237,14 +251,34 @@ def train(config: TrainConfig, train_samples: Dict[str, np.ndarray],
     device = torch.device(device)
     try:
         return _train(config, train_samples, val_samples, out_dir, resume, progress, device,
-                      world, rank, closed_loop)
+                      world, rank, closed_loop, init_from)
     finally:
         if own_group:
             dist.destroy_process_group()
 
 
+def _initial(folder: str, config: TrainConfig) -> Checkpoint:
+    """The checkpoint a fresh run starts from, checked against the run's config."""
+    try:
+        ckpt = load_checkpoint(folder)
+    except CheckpointError as err:
+        raise TrainError("init-from: %s" % err) from err
+    for name, theirs, ours in (("model", ckpt.config.model, config.model),
+                               ("schedule", ckpt.config.schedule, config.schedule),
+                               ("condition", ckpt.config.condition, config.condition)):
+        if theirs != ours:
+            diff = sorted(k for k, v in ours.model_dump().items()
+                          if theirs.model_dump().get(k) != v)
+            raise TrainError("init-from %s: its %s config differs from this run's in %s"
+                             % (folder, name, ", ".join(diff)))
+    if ckpt.normalizer.mode != config.normalizer_mode:
+        raise TrainError("init-from %s: its normaliser is %s, this run's normalizer_mode %s"
+                         % (folder, ckpt.normalizer.mode, config.normalizer_mode))
+    return ckpt
+
+
 def _train(config, train_samples, val_samples, out_dir, resume, progress, device, world, rank,
-           closed_loop=None):
+           closed_loop=None, init_from=None):
     import torch.distributed as dist
     from torch.utils.data.distributed import DistributedSampler
     from tqdm import tqdm
@@ -265,7 +299,11 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
             raise TrainError("%s: trained with another model or schedule config; use another "
                              "out dir, or start afresh without resume" % state_path)
         normalizer = Normalizer.from_dict(json.loads(state["normalizer"]))
-    else:
+        init_from = state.get("init_from", "")
+    initial = _initial(init_from, config) if init_from and state is None else None
+    if initial is not None:
+        normalizer = initial.normalizer
+    elif state is None:
         normalizer = Normalizer.fit(train_samples, config.model.channel_names,
                                     config.normalizer_mode)
 
@@ -279,6 +317,9 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
     schedule = DiffusionSchedule(config.schedule)
     gen = torch.Generator().manual_seed(config.seed * 1000 + rank)  # k and noise, per rank
     losses, val_losses, start_step = [], [], 0  # type: List[float], List[Tuple[int, float]], int
+    if initial is not None:
+        model.load_state_dict(initial.model.state_dict())
+        ema.load_state_dict(initial.model.state_dict())
     if state is not None:
         model.load_state_dict(state["model"])
         ema.load_state_dict(state["ema"])
@@ -304,17 +345,18 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
         raise TrainError("%d training samples are fewer than one batch of %d per process x %d"
                          % (n_train, config.batch_size, world))
     counts = parameter_counts(model)
+    training = json.loads(config.model_dump_json(exclude={"model", "schedule", "condition"}))
+    if init_from:
+        training["init_from"] = init_from
     cfg_record = CheckpointConfig(model=config.model, schedule=config.schedule,
-                                  condition=config.condition,
-                                  training=json.loads(config.model_dump_json(
-                                      exclude={"model", "schedule", "condition"})))
+                                  condition=config.condition, training=training)
     os.makedirs(out_dir, exist_ok=True)
     log_path = os.path.join(out_dir, LOG_FILE)
     if state is None and rank == 0 and os.path.isfile(log_path):
         os.remove(log_path)  # a fresh start: the old run's log goes with its state
     result = TrainResult(checkpoint_dir=os.path.join(out_dir, MODEL_DIR), start_step=start_step,
                          step=start_step, losses=losses, val_losses=val_losses,
-                         device=str(device))
+                         device=str(device), init_from=init_from or "")
     t0 = time.monotonic()
 
     def save(step: int) -> None:
@@ -327,7 +369,8 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
                           "val_losses": [list(v) for v in val_losses],
                           "model_config": config.model.model_dump_json(),
                           "schedule_config": config.schedule.model_dump_json(),
-                          "normalizer": json.dumps(normalizer.to_dict())}, state_path)
+                          "normalizer": json.dumps(normalizer.to_dict()),
+                          "init_from": result.init_from}, state_path)
             card = _card(config, counts, n_train, n_val, result, world, time.monotonic() - t0)
             save_checkpoint(result.checkpoint_dir, ema, cfg_record, normalizer, card)
         if world > 1:
@@ -477,7 +520,8 @@ def _load_split(data_dir: str, split: str) -> Dict[str, np.ndarray]:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """``--data DIR --out DIR [--steps N] [--batch B] [--resume] [--config JSON] [--device D]``."""
+    """``--data DIR --out DIR [--steps N] [--batch B] [--resume] [--config JSON] [--device D]
+    [--init-from CHECKPOINT_DIR]``."""
     p = argparse.ArgumentParser(prog="cqtd-train", description="Train the CQTD diffusion model.")
     p.add_argument("--data", required=True, help="dataset folder (shards, train and val splits)")
     p.add_argument("--out", required=True, help="run folder; the model goes to OUT/model")
@@ -486,6 +530,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--resume", action="store_true", help="continue from OUT/train_state.pt")
     p.add_argument("--config", help="TrainConfig as JSON (default: the built-in defaults)")
     p.add_argument("--device", help="cpu, cuda, cuda:1, ... (default: cuda if available)")
+    p.add_argument("--init-from", metavar="CHECKPOINT_DIR",
+                   help="start from this model folder's weights and normaliser (e.g. "
+                        "models/cqtd); its model and schedule are the defaults")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     try:
@@ -501,6 +548,16 @@ def main(argv: Optional[List[str]] = None) -> int:
         val_samples = _load_split(args.data, "validation")
         if len(val_samples["traj"]) == 0:
             val_samples = None  # no validation maps: no validation loss
+        if args.init_from:
+            try:
+                initial = read_config(args.init_from)
+            except CheckpointError as err:
+                raise TrainError("init-from: %s" % err) from err
+            base["model"] = dict(json.loads(initial.model.model_dump_json()),
+                                 **base.get("model", {}))
+            base.setdefault("schedule", json.loads(initial.schedule.model_dump_json()))
+            if "normalizer_mode" in initial.training:
+                base.setdefault("normalizer_mode", initial.training["normalizer_mode"])
         model = dict(base.get("model", {}))
         traj_shape, map_shape = np.shape(train_samples["traj"]), np.shape(train_samples["height"])
         model.setdefault("horizon", int(traj_shape[1]))
@@ -517,7 +574,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                 and os.path.isfile(os.path.join(args.data, "manifest.json"))):
             check = _closed_loop_check(args.data, config.closed_loop_tasks)
         result = train(config, train_samples, val_samples, args.out, resume=args.resume,
-                       progress=not args.no_progress, device=args.device, closed_loop=check)
+                       progress=not args.no_progress, device=args.device, closed_loop=check,
+                       init_from=args.init_from)
     except (TrainError, ValidationError, OSError, ValueError) as err:
         print("cqtd-train: error: %s" % " ".join(str(err).split()), file=sys.stderr)
         return 2
