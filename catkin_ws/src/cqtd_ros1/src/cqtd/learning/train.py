@@ -187,7 +187,8 @@ def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainRe
         % (m.encoder_width, m.map_code_dim, m.pose_embed_dim, m.step_embed_dim),
         "- U-Net widths %s, kernel %d, GroupNorm groups %d" % (m.down_dims, m.kernel_size,
                                                                 m.n_groups),
-        "- schedule: K = %d (%s), sampling: %d DDIM steps, eta %g"
+        "- schedule: K = %d (%s), default sampling: %d DDIM steps, eta %g (the `cqtd` "
+        "planner's `inference_steps` sets its own)"
         % (config.schedule.num_train_steps, config.schedule.beta_schedule,
            config.schedule.num_inference_steps, config.schedule.eta), "",
         "## Training run",
