@@ -268,8 +268,8 @@ def _initial(folder: str, config: TrainConfig) -> Checkpoint:
                                ("schedule", ckpt.config.schedule, config.schedule),
                                ("condition", ckpt.config.condition, config.condition)):
         if theirs != ours:
-            diff = sorted(k for k, v in ours.model_dump().items()
-                          if theirs.model_dump().get(k) != v)
+            t, o = theirs.model_dump(), ours.model_dump()
+            diff = sorted(k for k in o if t.get(k) != o[k])
             raise TrainError("init-from %s: its %s config differs from this run's in %s"
                              % (folder, name, ", ".join(diff)))
     if ckpt.normalizer.mode != config.normalizer_mode:
