@@ -243,3 +243,32 @@ def test_the_expert_margin_keeps_room_from_obstacles(geom, tmp_path):
                                                         cfg.horizon), atol=1e-5)
             from_wide += 1
     assert from_wide == m["totals"]["margin"]
+
+
+def test_training_on_several_dataset_folders_uses_all_their_samples(built, tmp_path, capsys):
+    from cqtd.learning import train as train_module
+    from cqtd.learning.checkpoint import load_checkpoint
+
+    cfg, d1, d2 = built
+    tiny = {"encoder_width": 4, "map_code_dim": 16, "pose_embed_dim": 16, "step_embed_dim": 16,
+            "down_dims": [16, 32], "n_groups": 4}
+    run_cfg = tmp_path / "cfg.json"
+    run_cfg.write_text(json.dumps({"model": tiny, "val_every": 2, "closed_loop_every": 2,
+                                   "closed_loop_tasks": 4}))
+    n_train = len(load_shards(d1, "train")["map_seed"])
+    n_val = len(load_shards(d1, "validation")["map_seed"])
+    out = str(tmp_path / "run")
+    args = ["--data", d1, "--data", d2, "--out", out, "--steps", "2", "--batch", "4",
+            "--config", str(run_cfg), "--no-progress"]
+    assert train_module.main(args) == 0
+    card = load_checkpoint(os.path.join(out, "model")).card
+    assert "training samples: %d; validation samples: %d" % (2 * n_train, 2 * n_val) in card
+    assert "% at step 2" in card  # the closed-loop check ran on the folders' validation tasks
+    # one model cuts one height window: folders that cut different ones are refused
+    other = _copy_with_manifest(d2, str(tmp_path / "wide"),
+                                lambda m: m["config"].update(window_m=10.0))
+    assert train_module.main(["--data", d1, "--data", other, "--out", str(tmp_path / "r2"),
+                              "--steps", "2", "--batch", "4", "--config", str(run_cfg),
+                              "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "different height windows" in err and "wide" in err

@@ -457,40 +457,48 @@ def samples_from_dataset(arrays: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]
             "traj": np.asarray(arrays["trajectory"], dtype=np.float32)}
 
 
-def _closed_loop_check(data_dir: str, n_tasks: int) -> Callable[[Checkpoint], float]:
-    """A check that plans ``n_tasks`` validation tasks of the dataset (maps regenerated from
-    their seeds) with the ``cqtd`` planner -- samples and guidance only, no repair, no
-    fallback -- and returns the fraction the SPEC 5 checker accepts."""
+def _closed_loop_check(data_dirs: Sequence[str], n_tasks: int) -> Callable[[Checkpoint], float]:
+    """A check that plans ``n_tasks`` validation tasks of the datasets (picked evenly over
+    their validation samples, maps regenerated from their seeds) with the ``cqtd`` planner --
+    samples and guidance only, no repair, no fallback -- and returns the fraction the SPEC 5
+    checker accepts."""
     from cqtd.calibration import TeamGeometry, default_geometry
     from cqtd.checking.checker import check_plan
     from cqtd.learning.dataset import DatasetConfig, load_shards, read_manifest
     from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner
     from cqtd.terrain.generator import generate_tasks
 
-    manifest = read_manifest(data_dir)
-    cfg = DatasetConfig.model_validate_json(json.dumps(manifest["config"]))
-    geom = TeamGeometry.load(cfg.calibration_dir) if cfg.calibration_dir else default_geometry()
-    val = load_shards(data_dir, "validation")
-    picks = np.linspace(0, len(val["map_seed"]) - 1, min(n_tasks, len(val["map_seed"])))
-    wanted = sorted({(int(val["map_seed"][i]), int(val["task_index"][i]))
-                     for i in picks.astype(int)})
+    samples = []  # type: List[Tuple[int, int, int]]
+    configs = []  # type: List[DatasetConfig]
+    for d, data_dir in enumerate(data_dirs):
+        manifest = read_manifest(data_dir)
+        configs.append(DatasetConfig.model_validate_json(json.dumps(manifest["config"])))
+        val = load_shards(data_dir, "validation")
+        samples += [(d, int(s), int(t)) for s, t in zip(val["map_seed"], val["task_index"])]
+    picks = np.linspace(0, len(samples) - 1, min(n_tasks, len(samples))).astype(int)
+    wanted = sorted({samples[i] for i in picks})
     cases = []
-    for seed in sorted({s for s, _ in wanted}):
+    for d, seed in sorted({(d, s) for d, s, _ in wanted}):
+        cfg = configs[d]
+        geom = TeamGeometry.load(cfg.calibration_dir) if cfg.calibration_dir \
+            else default_geometry()
         emap, tasks = generate_tasks(seed, cfg.terrain_config(), cfg.tasks_per_map, geometry=geom)
-        cases += [(emap, t) for t in tasks if (seed, t.index) in wanted]
+        cases += [(geom, emap, t) for t in tasks if (d, seed, t.index) in wanted]
 
     def check(ckpt: Checkpoint) -> float:
-        planner = CQTDPlanner(geom, CQTDConfig(repair_candidates=0, fallback="none"),
-                              checkpoint=ckpt)
+        planners = {}  # type: Dict[int, CQTDPlanner]
         ok = 0
-        for emap, task in cases:
-            res = planner.plan(emap, task, 10.0)
+        for geom, emap, task in cases:
+            if id(geom) not in planners:
+                planners[id(geom)] = CQTDPlanner(
+                    geom, CQTDConfig(repair_candidates=0, fallback="none"), checkpoint=ckpt)
+            res = planners[id(geom)].plan(emap, task, 10.0)
             ok += bool(res.success and check_plan(emap, geom, task, res.plan).valid)
         return ok / max(len(cases), 1)
     return check
 
 
-def _dataset_condition(data_dir: str) -> Dict[str, float]:
+def _one_condition(data_dir: str) -> Dict[str, float]:
     """The height-window settings recorded in a dataset folder's manifest."""
     from cqtd.learning.dataset import MANIFEST_NAME
 
@@ -504,6 +512,18 @@ def _dataset_condition(data_dir: str) -> Dict[str, float]:
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise TrainError("%s: cannot read the dataset's window settings (%s)" % (path, err))\
             from err
+
+
+def _dataset_condition(data_dirs: Sequence[str]) -> Dict[str, float]:
+    """The height-window settings the datasets share (a clear error where they differ: one
+    model cuts one window)."""
+    conditions = [_one_condition(d) for d in data_dirs]
+    for d, c in zip(data_dirs[1:], conditions[1:]):
+        if c != conditions[0]:
+            raise TrainError("the datasets cut different height windows: %s %s, %s %s; train "
+                             "on datasets of one window" % (data_dirs[0], conditions[0] or
+                                                            "(default)", d, c or "(default)"))
+    return conditions[0]
 
 
 def _load_split(data_dir: str, split: str) -> Dict[str, np.ndarray]:
@@ -520,11 +540,27 @@ def _load_split(data_dir: str, split: str) -> Dict[str, np.ndarray]:
     return samples_from_dataset(arrays)
 
 
+def _load_splits(data_dirs: Sequence[str], split: str) -> Dict[str, np.ndarray]:
+    """One split of several dataset folders, concatenated in the order given."""
+    parts = [_load_split(d, split) for d in data_dirs]
+    if len(parts) == 1:
+        return parts[0]
+    for d, part in zip(data_dirs[1:], parts[1:]):
+        for k in KEYS:
+            if np.shape(part[k])[1:] != np.shape(parts[0][k])[1:]:
+                raise TrainError("%s: %s samples of shape %s, %s holds %s" % (
+                    d, k, list(np.shape(part[k])[1:]), data_dirs[0],
+                    list(np.shape(parts[0][k])[1:])))
+    return {k: np.concatenate([part[k] for part in parts]) for k in KEYS}
+
+
 def main(argv: Optional[List[str]] = None) -> int:
-    """``--data DIR --out DIR [--steps N] [--batch B] [--resume] [--config JSON] [--device D]
+    """``--data DIR [--data DIR ...] --out DIR [--steps N] [--batch B] [--resume] [--config JSON] [--device D]
     [--init-from CHECKPOINT_DIR]``."""
     p = argparse.ArgumentParser(prog="cqtd-train", description="Train the CQTD diffusion model.")
-    p.add_argument("--data", required=True, help="dataset folder (shards, train and val splits)")
+    p.add_argument("--data", required=True, action="append",
+                   help="dataset folder (shards, train and val splits); repeat it to train on "
+                        "several folders together (one height window)")
     p.add_argument("--out", required=True, help="run folder; the model goes to OUT/model")
     p.add_argument("--steps", type=int, help="total optimiser steps (default: the config's)")
     p.add_argument("--batch", type=int, help="batch size per process (default: the config's)")
@@ -545,8 +581,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             base["steps"] = args.steps
         if args.batch is not None:
             base["batch_size"] = args.batch
-        train_samples = _load_split(args.data, "train")
-        val_samples = _load_split(args.data, "validation")
+        train_samples = _load_splits(args.data, "train")
+        val_samples = _load_splits(args.data, "validation")
         if len(val_samples["traj"]) == 0:
             val_samples = None  # no validation maps: no validation loss
         if args.init_from:
@@ -571,9 +607,9 @@ def main(argv: Optional[List[str]] = None) -> int:
             raise TrainError("%s holds a training state; pass --resume or choose another --out"
                              % args.out)
         check = None
-        if (config.closed_loop_every and val_samples is not None
-                and os.path.isfile(os.path.join(args.data, "manifest.json"))):
-            check = _closed_loop_check(args.data, config.closed_loop_tasks)
+        with_manifest = [d for d in args.data if os.path.isfile(os.path.join(d, "manifest.json"))]
+        if config.closed_loop_every and val_samples is not None and with_manifest:
+            check = _closed_loop_check(with_manifest, config.closed_loop_tasks)
         result = train(config, train_samples, val_samples, args.out, resume=args.resume,
                        progress=not args.no_progress, device=args.device, closed_loop=check,
                        init_from=args.init_from)
