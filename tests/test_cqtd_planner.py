@@ -143,8 +143,8 @@ def test_selection_returns_the_shortest_valid_candidate(tiny_model):
     detour[1:-1, 0] += 0.6 * np.sin(np.linspace(0.0, math.pi, 64))[1:-1]
     planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model))
     plans = planner._decode(emap, frame, np.stack([detour, raw]))
-    best, clean = planner._best_valid(emap, task, plans)
-    assert clean == 2
+    best, clean, roomy = planner._best_valid(emap, task, plans)
+    assert clean == 2 and roomy  # open ground: room for the margin too
     assert best is plans[1]
 
 
@@ -202,10 +202,13 @@ def test_the_coarse_route_is_a_candidate_and_named_when_it_wins(tiny_model):
     task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
     planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, fallback="none"))
     res = planner.plan(emap, task, 10.0)
-    # the untrained model's samples wander; the straight route is valid and shortest
-    assert res.success and res.info["source"] == "route"
+    # the straight route is valid with the margin: it is checked first and nothing is sampled
+    assert res.success and res.info["source"] == "route" and res.info.get("sampled", 0) == 0
     check = check_plan(emap, GEOM, task, res.plan)
     assert check.valid and check.path_length_m < 4.2
+    # a wall in the way: the route is not valid, the samples are drawn
+    walled = planner.plan(wall_map(), task, 10.0)
+    assert walled.info["sampled"] == planner.config.candidates
 
 
 def test_without_fallback_a_failure_is_reported_not_raised(tiny_model):

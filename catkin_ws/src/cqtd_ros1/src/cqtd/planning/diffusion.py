@@ -5,7 +5,10 @@ One ``plan`` call:
 1. **Condition.** The task frame (``trajectory.local_frame``: origin at the start payload
    centre, x along its yaw), the height window H cut from the map exactly as the dataset cut
    it (the checkpoint's ``condition``), the start and the goal in that frame.
-2. **Sample** a batch of ``candidates`` trajectories with DDIM -- a ``warm_start`` share of them
+2. **Route first** (with ``route_candidate``): the coarse 2-D route (below) decoded and
+   re-timed as in 3 is checked before anything is sampled; valid with the margin of 4, it is
+   the leg (``info["source"] = "route"``) and nothing is sampled for it.
+   **Sample** a batch of ``candidates`` trajectories with DDIM -- a ``warm_start`` share of them
    from the coarse 2-D route (below) noised to step ``warm_start_step`` (SDEdit), the rest
    from pure noise --
    (``schedule.conditional_sample``): the start pose and both start headings, and the goal
@@ -19,8 +22,8 @@ One ``plan`` call:
    ``team.timing.parametrise``).
 4. **Select** the shortest candidate the SPEC 5 checker accepts -- the samples and, with
    ``route_candidate``, the coarse route itself (``info["source"] = "route"`` when it wins) --
-   preferring one that stays
-   valid with footprints and payload widened by ``margin_m`` (room for tracking error).
+   preferring one that stays valid with footprints and payload widened by ``margin_m`` (room
+   for tracking error). ``info["sampled"]`` counts the trajectories sampled, all legs.
 5. **Repair** (bounded): when none is valid, the ``repair_candidates`` lowest-cost ones get
    ``repair_iters`` gradient steps on the same costs plus a smoothness term, endpoints held,
    and are checked again.
@@ -100,9 +103,11 @@ class CQTDConfig(StrictModel):
                                           "coarse route instead of pure noise")
     warm_start_step: int = Field(60, ge=0, le=10000,
                                  description="diffusion step k the warm start enters at")
-    route_candidate: bool = Field(True, description="also check the coarse 2-D route itself "
+    route_candidate: bool = Field(True, description="check the coarse 2-D route itself "
                                                     "(straight where nothing is in the way) "
-                                                    "as a candidate; chosen: source 'route'")
+                                                    "first, as a candidate; valid with the "
+                                                    "margin, nothing is sampled; chosen: "
+                                                    "source 'route'")
     margin_m: float = Field(0.10, ge=0.0, le=0.5,
                             description="m added to footprints and payload width when "
                                         "preferring candidates: room for tracking error")
@@ -255,17 +260,22 @@ class CQTDPlanner:
              ) -> Optional[_Leg]:
         frame = local_frame(start, (goal[0], goal[1], goal[2] if has_yaw else float("nan")))
         leg_task = _leg_task(task, start, headings, goal, has_yaw)
-        raw = self._sample(emap, field, frame, headings, has_yaw, gen)   # (B, L, C) local
-        plans, route = self._decode(emap, frame, raw), []  # type: List[Plan], List[Plan]
-        if self.config.route_candidate:
+        route = None  # type: Optional[Plan]
+        if self.config.route_candidate:  # the cheapest candidate goes first
             goal_local = np.nan_to_num(frame.goal_local, nan=0.0)
-            route = self._decode(emap, frame, self._route_init(
-                field, frame, headings, goal_local, has_yaw)[None])
-        best = self._best_valid(emap, leg_task, plans + route)
-        info["clean_samples"] = info.get("clean_samples", 0) + best[1]
-        if best[0] is not None:
-            source = "route" if route and best[0] is route[0] else "sample"
-            return _Leg(best[0].robots_xy, best[0].robot_yaw, source)
+            route, clean, roomy = self._best_valid(emap, leg_task, self._decode(
+                emap, frame, self._route_init(field, frame, headings, goal_local, has_yaw)[None]))
+            info["clean_samples"] = info.get("clean_samples", 0) + clean
+            if roomy:  # valid with room for tracking error: nothing to sample for
+                return _Leg(route.robots_xy, route.robot_yaw, "route")
+        raw = self._sample(emap, field, frame, headings, has_yaw, gen)   # (B, L, C) local
+        info["sampled"] = info.get("sampled", 0) + len(raw)
+        best, clean, roomy = self._best_valid(emap, leg_task, self._decode(emap, frame, raw))
+        info["clean_samples"] = info.get("clean_samples", 0) + clean
+        if route is not None and not roomy and (best is None or _length(route) < _length(best)):
+            return _Leg(route.robots_xy, route.robot_yaw, "route")  # valid, without the room
+        if best is not None:
+            return _Leg(best.robots_xy, best.robot_yaw, "sample")
         if self.config.repair_candidates == 0 or self.config.repair_iters == 0:
             return None
         if self.clock() - t0 > budget:
@@ -274,10 +284,10 @@ class CQTDPlanner:
             cost = trajectory_cost(torch.from_numpy(raw).float(), field, frame, self.weights)
         order = np.argsort(cost.numpy())[:self.config.repair_candidates]
         fixed = self._repair(field, frame, raw[order], has_yaw)
-        best = self._best_valid(emap, leg_task, self._decode(emap, frame, fixed))
-        info["clean_repairs"] = info.get("clean_repairs", 0) + best[1]
-        if best[0] is not None:
-            return _Leg(best[0].robots_xy, best[0].robot_yaw, "repair")
+        best, clean, _ = self._best_valid(emap, leg_task, self._decode(emap, frame, fixed))
+        info["clean_repairs"] = info.get("clean_repairs", 0) + clean
+        if best is not None:
+            return _Leg(best.robots_xy, best.robot_yaw, "repair")
         return None
 
     def _sample(self, emap, field, frame: LocalFrame, headings, has_yaw: bool,
@@ -370,8 +380,10 @@ class CQTDPlanner:
             plans.append(Plan(parametrise(xy, yaw, self.geom.velocity_limits), xy, yaw))
         return plans
 
-    def _best_valid(self, emap, task: Task, plans: List[Plan]) -> Tuple[Optional[Plan], int]:
-        """The plan to return, and how many candidates have all their L states valid.
+    def _best_valid(self, emap, task: Task, plans: List[Plan]
+                    ) -> Tuple[Optional[Plan], int, bool]:
+        """The plan to return, how many candidates have all their L states valid, and whether
+        the plan is valid with the margin too.
 
         The states themselves are checked first, in one batch (cheap); only candidates whose
         states all pass go to ``check_plan`` (every segment sampled), shortest first. Of the
@@ -380,16 +392,14 @@ class CQTDPlanner:
         one, the shortest valid.
         """
         if not plans:
-            return None, 0
+            return None, 0, False
         xy = np.concatenate([p.robots_xy for p in plans])
         yaw = np.concatenate([p.robot_yaw for p in plans])
         knots = evaluate_states(emap, self.geom, xy, yaw).violations.reshape(len(plans), -1)
         clean = [i for i in range(len(plans)) if not knots[i].any()]
-        length = [float(np.linalg.norm(np.diff(plans[i].robots_xy.mean(axis=1), axis=0),
-                                       axis=1).sum()) for i in clean]
         first_valid = None
         tried_wide = 0
-        for _, i in sorted(zip(length, clean)):
+        for _, i in sorted((_length(plans[i]), i) for i in clean):
             if not check_plan(emap, self.geom, task, plans[i]).valid:
                 continue
             if first_valid is None:
@@ -398,8 +408,8 @@ class CQTDPlanner:
                 break
             tried_wide += 1
             if check_plan(emap, self._wide, task, plans[i]).valid:
-                return plans[i], len(clean)
-        return first_valid, len(clean)
+                return plans[i], len(clean), True
+        return first_valid, len(clean), self._wide is None and first_valid is not None
 
     def _repair(self, field, frame, raw: np.ndarray, has_yaw: bool) -> np.ndarray:
         """Adam steps (``repair_step_m`` per element and step) on cost + smoothness, with the
@@ -444,6 +454,11 @@ class CQTDPlanner:
                 break
         out.append((goal, bool(task.goal_has_yaw)))
         return out
+
+
+def _length(plan: Plan) -> float:
+    """The payload centre's path length, m."""
+    return float(np.linalg.norm(np.diff(plan.robots_xy.mean(axis=1), axis=0), axis=1).sum())
 
 
 def _rows(value, n: int):
