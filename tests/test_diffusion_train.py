@@ -148,6 +148,25 @@ def test_bad_training_data_is_a_clear_error(tmp_path):
         train(config(steps=1, batch_size=16), data, None, str(tmp_path), progress=False)
 
 
+def test_mirror_trains_on_every_sample_and_its_mirror(tmp_path):
+    data = straight_lines(12, seed=2)
+    cfg = config(steps=2, batch_size=16, val_every=1000, mirror=True)
+    with pytest.raises(TrainError, match="12 training samples are fewer than one batch"):
+        train(cfg.model_copy(update={"mirror": False}), data, None, str(tmp_path / "plain"),
+              progress=False)
+    res = train(cfg, data, None, str(tmp_path / "mirrored"), progress=False)
+    ckpt = load_checkpoint(res.checkpoint_dir)
+    assert "training samples: 12" in ckpt.card and "24 in all" in ckpt.card
+    # the normaliser saw x and -x: its x range is centred on 0 (the data's alone is not)
+    x = data["traj"][:, :, 0]
+    assert abs(x.max() + x.min()) > 0.1
+    assert abs(ckpt.normalizer.traj.offset[0]) < 1e-6
+    with pytest.raises(TrainError, match="mirror: cannot mirror channels"):
+        names = ["x", "y", "cos_psi", "sin_psi", "cos_h1", "sin_h1", "cos_h2", "yaw_rate"]
+        train(cfg.model_copy(update={"model": TINY.model_copy(update={
+            "channel_names": names})}), data, None, str(tmp_path / "odd"), progress=False)
+
+
 def test_init_from_starts_from_the_checkpoint_and_keeps_its_normaliser(trained, tmp_path):
     result, _ = trained
     short = dict(steps=20, batch_size=8, checkpoint_every=10, val_every=1000)

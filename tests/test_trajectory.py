@@ -7,7 +7,8 @@ import pytest
 from cqtd.angles import angle_diff
 from cqtd.learning.trajectory import (CHANNEL_NAMES, N_CHANNELS, Channel, channel_angles,
                                       channels_to_states, height_window, local_frame,
-                                      plan_to_channels, resample_plan, window_cell_centers)
+                                      mirror_samples, plan_to_channels, resample_plan,
+                                      window_cell_centers)
 from cqtd.planning.base import Plan
 from cqtd.team.kinematics import closed_chain_robots, mounts_from_payload, team_pose
 from cqtd.terrain.elevation_map import ElevationMap
@@ -149,3 +150,62 @@ def test_height_window_samples_the_task_frame(geom):
     assert (H[1][~inside] == 1.0).all() and (~inside).any()
     in_patch = (np.abs(p[..., 0] - 4.2) < 0.15) & (np.abs(p[..., 1] - 4.2) < 0.15)
     assert in_patch.any() and (H[1][in_patch] == 1.0).all()
+
+
+def _reflect(xy):
+    return np.asarray(xy) * np.array([-1.0, 1.0])
+
+
+def test_mirrored_samples_reflect_the_task_and_swap_the_robots(geom):
+    rng = np.random.default_rng(4)
+    L = 16
+    psi = np.concatenate([[0.0], rng.uniform(-math.pi, math.pi, L - 1)])
+    heads = np.concatenate([[[math.pi / 2, math.pi / 2]], rng.uniform(-3.0, 3.0, (L - 1, 2))])
+    traj = np.zeros((1, L, N_CHANNELS), np.float32)
+    traj[0, 1:, [Channel.X, Channel.Y]] = rng.uniform(-4.0, 4.0, (2, L - 1))
+    traj[0, :, Channel.COS_PSI], traj[0, :, Channel.SIN_PSI] = np.cos(psi), np.sin(psi)
+    for r, (c, s) in enumerate(((Channel.COS_H1, Channel.SIN_H1), (Channel.COS_H2, Channel.SIN_H2))):
+        traj[0, :, c], traj[0, :, s] = np.cos(heads[:, r]), np.sin(heads[:, r])
+    samples = {"height": rng.normal(size=(1, 2, 8, 8)).astype(np.float32),
+               "start": np.zeros((1, 3), np.float32),
+               "goal": np.array([[1.5, 6.0, 0.4, 1.0]], np.float32), "traj": traj}
+    m = mirror_samples(samples, CHANNEL_NAMES)
+    robots, yaw = channels_to_states(traj[0], geom)
+    robots_m, yaw_m = channels_to_states(m["traj"][0], geom)
+    # each robot stands where the other one's reflection stood, heading pi - its heading
+    np.testing.assert_allclose(robots_m[:, 0], _reflect(robots[:, 1]), atol=1e-5)
+    np.testing.assert_allclose(robots_m[:, 1], _reflect(robots[:, 0]), atol=1e-5)
+    assert np.abs(angle_diff(yaw_m[:, 0], math.pi - yaw[:, 1])).max() < 1e-5
+    assert np.abs(angle_diff(yaw_m[:, 1], math.pi - yaw[:, 0])).max() < 1e-5
+    # the start state (origin, psi 0, both facing +y) is its own mirror; the goal is reflected
+    np.testing.assert_allclose(m["traj"][0, 0], traj[0, 0], atol=1e-6)
+    np.testing.assert_allclose(m["goal"], [[-1.5, 6.0, -0.4, 1.0]])
+    assert np.array_equal(m["start"], samples["start"])
+    # twice is the identity
+    twice = mirror_samples(m, CHANNEL_NAMES)
+    for k in samples:
+        np.testing.assert_allclose(twice[k], samples[k], atol=1e-6)
+    with pytest.raises(ValueError, match="without their pair"):
+        mirror_samples(samples, ["x", "y", "cos_psi", "sin_psi", "cos_h1", "sin_h1"])
+
+
+def test_a_mirrored_height_window_is_the_window_of_the_mirrored_terrain():
+    """Start (10, 5), psi0 = 0, so the task frame's x is the map's x - 10; the mirrored world
+    is the terrain reflected about x = 10 (cell centres symmetric about it) with the goal
+    reflected."""
+    n = 200
+    cx = 0.05 + 0.1 * np.arange(n)
+    gx, gy = np.meshgrid(cx, cx)
+
+    def bumps(sign):
+        return (0.4 * np.exp(-((gx - 10.0 - sign * 3.0) ** 2 + (gy - 9.0) ** 2))
+                + 0.1 * (gy - 5.0) + 0.05 * sign * (gx - 10.0)).astype(np.float32)
+    emaps = [ElevationMap(bumps(s), 0.1, (0.05, 0.05)) for s in (1.0, -1.0)]
+    frames = [local_frame((10.0, 5.0, 0.0), (10.0 + s * 2.0, 13.0, 0.0)) for s in (1.0, -1.0)]
+    windows = [height_window(e, f, 8.0, 32, 0.0, 0.0)[None] for e, f in zip(emaps, frames)]
+    assert windows[0][0, 0].std() > 0.1  # something to mirror
+    samples = {"height": windows[0], "start": np.zeros((1, 3)),
+               "goal": np.array([[2.0, 8.0, 0.0, 0.0]]),
+               "traj": np.zeros((1, 4, N_CHANNELS))}
+    np.testing.assert_allclose(mirror_samples(samples, CHANNEL_NAMES)["height"], windows[1],
+                               atol=1e-5)

@@ -49,6 +49,7 @@ from cqtd.learning.checkpoint import (Checkpoint, CheckpointConfig, CheckpointEr
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser, parameter_counts
 from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig
+from cqtd.learning.trajectory import mirror_samples
 
 STATE_FILE, LOG_FILE, MODEL_DIR = "train_state.pt", "train_log.jsonl", "model"
 KEYS = ("height", "start", "goal", "traj")
@@ -81,6 +82,9 @@ class TrainConfig(StrictModel):
     closed_loop_every: int = Field(2000, ge=0, description="steps between closed-loop checks "
                                                            "(0 = none)")
     closed_loop_tasks: int = Field(10, ge=1, description="validation tasks per check")
+    mirror: bool = Field(False, description="also train on every training sample mirrored "
+                                            "(x -> -x, the robots' roles swapped; "
+                                            "trajectory.mirror_samples)")
 
 
 @dataclass
@@ -175,6 +179,9 @@ def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainRe
         "a ResNet-18-structured height-map encoder and a FiLM-conditioned temporal 1-D U-Net.", "",
         "## Data",
         "- training samples: %d; validation samples: %d" % (n_train, n_val),
+        "- augmentation: %s" % ("each training sample also mirrored (x -> -x, the robots' "
+                                "roles swapped): %d in all" % (2 * n_train) if config.mirror
+                                else "none"),
         "- trajectory: L = %d states x C = %d channels (%s), local frame"
         % (m.horizon, m.channels, ", ".join(m.channel_names)),
         "- height map: %d x %d cells over %.1f m, %d channels (elevation, unknown mask)"
@@ -286,6 +293,12 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
 
     n_train = _check_samples(train_samples, config.model, "training")
     n_val = _check_samples(val_samples, config.model, "validation") if val_samples else 0
+    if config.mirror:
+        try:
+            mirrored = mirror_samples(train_samples, config.model.channel_names)
+        except ValueError as err:
+            raise TrainError("mirror: %s" % err) from err
+        train_samples = {k: np.concatenate([train_samples[k], mirrored[k]]) for k in KEYS}
     state_path = os.path.join(out_dir, STATE_FILE)
     state = None
     if resume and os.path.isfile(state_path):
@@ -339,12 +352,12 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
                                       else None)
     data = _tensors(train_samples, normalizer)
     val_data = _tensors(val_samples, normalizer) if val_samples else None
-    sampler = DistributedSampler(range(n_train), num_replicas=world, rank=rank, shuffle=True,
-                                 seed=config.seed, drop_last=True)
+    sampler = DistributedSampler(range(len(data["traj"])), num_replicas=world, rank=rank,
+                                 shuffle=True, seed=config.seed, drop_last=True)
     per_epoch = len(sampler) // config.batch_size
     if per_epoch == 0:
         raise TrainError("%d training samples are fewer than one batch of %d per process x %d"
-                         % (n_train, config.batch_size, world))
+                         % (len(data["traj"]), config.batch_size, world))
     counts = parameter_counts(model)
     training = json.loads(config.model_dump_json(exclude={"model", "schedule", "condition"}))
     if init_from:

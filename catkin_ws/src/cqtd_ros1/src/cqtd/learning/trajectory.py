@@ -21,12 +21,14 @@ Conversions:
 * ``local_frame(start, goal)``: the task frame the model sees (see ``LocalFrame``).
 * ``height_window(emap, frame, window_m, cells, fill)``: the height-map condition H, sampled on a
   square grid of that frame.
+* ``mirror_samples(samples, channel_names)``: training samples reflected across the task
+  frame's y axis, the robots' roles swapped (an augmentation: the same start, another task).
 """
 
 import math
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Optional, Sequence, Tuple
+from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -244,3 +246,43 @@ def height_window(emap: ElevationMap, frame: LocalFrame, window_m: float, cells:
     unknown = ~np.isfinite(h)
     return np.stack([np.where(unknown, float(unknown_fill_m), h),
                      unknown.astype(np.float64)]).astype(np.float32)
+
+
+#: How ``mirror_samples`` maps each channel: (source channel, sign).
+_MIRRORED = {"x": ("x", -1.0), "y": ("y", 1.0), "cos_psi": ("cos_psi", 1.0),
+             "sin_psi": ("sin_psi", -1.0), "cos_h1": ("cos_h2", -1.0), "sin_h1": ("sin_h2", 1.0),
+             "cos_h2": ("cos_h1", -1.0), "sin_h2": ("sin_h1", 1.0)}
+
+
+def mirror_samples(samples: Dict[str, np.ndarray], channel_names: Sequence[str]
+                   ) -> Dict[str, np.ndarray]:
+    """Training samples {"height" [N, M, W, W], "start" [N, 3], "goal" [N, 4], "traj" [N, L, C]}
+    reflected across the task frame's y axis (x -> -x) with the robots' roles swapped.
+
+    The reflection takes robot 1's mount to where robot 2's was and back, so with the roles
+    swapped the payload yaw psi (robot 1 -> robot 2) becomes -psi and each heading theta the
+    other robot's pi - theta. The start (origin, psi = 0, both robots facing +y) maps onto
+    itself: a mirrored sample is another task of the same kind, its expert trajectory the
+    mirror of the original's (SPEC 2's team is left-right symmetric). The height window is
+    centred on the start-goal midpoint with cells symmetric about it, so it mirrors by
+    reversing its columns (local x). Goals: (x, y, psi, has_yaw) -> (-x, y, -psi, has_yaw).
+
+    Raises:
+        ValueError: a channel this reflection does not know.
+    """
+    unknown = [n for n in channel_names if n not in _MIRRORED]
+    missing = [n for n in channel_names if _MIRRORED.get(n, (n,))[0] not in channel_names]
+    if unknown or missing:
+        raise ValueError("cannot mirror channels %s (unknown: %s, without their pair: %s)"
+                         % (list(channel_names), unknown, missing))
+    index = {n: i for i, n in enumerate(channel_names)}
+    traj = np.asarray(samples["traj"])
+    out_traj = np.empty_like(traj)
+    for name, i in index.items():
+        src, sign = _MIRRORED[name]
+        out_traj[..., i] = sign * traj[..., index[src]]
+    pose_sign = np.array([-1.0, 1.0, -1.0], dtype=np.float32)
+    goal = np.array(samples["goal"], copy=True)
+    goal[:, :3] *= pose_sign
+    return {"height": np.ascontiguousarray(np.asarray(samples["height"])[..., ::-1]),
+            "start": np.asarray(samples["start"]) * pose_sign, "goal": goal, "traj": out_traj}
