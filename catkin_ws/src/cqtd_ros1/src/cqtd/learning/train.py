@@ -482,31 +482,29 @@ def _closed_loop_check(data_dirs: Sequence[str], n_tasks: int) -> Callable[[Chec
     from cqtd.terrain.generator import generate_tasks
 
     samples = []  # type: List[Tuple[int, int, int]]
-    configs = []  # type: List[DatasetConfig]
+    configs = []  # type: List[Tuple[DatasetConfig, TeamGeometry]]
     for d, data_dir in enumerate(data_dirs):
         manifest = read_manifest(data_dir)
-        configs.append(DatasetConfig.model_validate_json(json.dumps(manifest["config"])))
+        cfg = DatasetConfig.model_validate_json(json.dumps(manifest["config"]))
+        configs.append((cfg, TeamGeometry.load(cfg.calibration_dir) if cfg.calibration_dir
+                        else default_geometry()))
         val = load_shards(data_dir, "validation")
         samples += [(d, int(s), int(t)) for s, t in zip(val["map_seed"], val["task_index"])]
     picks = np.linspace(0, len(samples) - 1, min(n_tasks, len(samples))).astype(int)
     wanted = sorted({samples[i] for i in picks})
     cases = []
     for d, seed in sorted({(d, s) for d, s, _ in wanted}):
-        cfg = configs[d]
-        geom = TeamGeometry.load(cfg.calibration_dir) if cfg.calibration_dir \
-            else default_geometry()
+        cfg, geom = configs[d]
         emap, tasks = generate_tasks(seed, cfg.terrain_config(), cfg.tasks_per_map, geometry=geom)
-        cases += [(geom, emap, t) for t in tasks if (d, seed, t.index) in wanted]
+        cases += [(d, emap, t) for t in tasks if (d, seed, t.index) in wanted]
 
     def check(ckpt: Checkpoint) -> float:
-        planners = {}  # type: Dict[int, CQTDPlanner]
+        planners = [CQTDPlanner(geom, CQTDConfig(repair_candidates=0, fallback="none"),
+                                checkpoint=ckpt) for _, geom in configs]
         ok = 0
-        for geom, emap, task in cases:
-            if id(geom) not in planners:
-                planners[id(geom)] = CQTDPlanner(
-                    geom, CQTDConfig(repair_candidates=0, fallback="none"), checkpoint=ckpt)
-            res = planners[id(geom)].plan(emap, task, 10.0)
-            ok += bool(res.success and check_plan(emap, geom, task, res.plan).valid)
+        for d, emap, task in cases:
+            res = planners[d].plan(emap, task, 10.0)
+            ok += bool(res.success and check_plan(emap, configs[d][1], task, res.plan).valid)
         return ok / max(len(cases), 1)
     return check
 
@@ -568,8 +566,8 @@ def _load_splits(data_dirs: Sequence[str], split: str) -> Dict[str, np.ndarray]:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """``--data DIR [--data DIR ...] --out DIR [--steps N] [--batch B] [--resume] [--config JSON] [--device D]
-    [--init-from CHECKPOINT_DIR]``."""
+    """``--data DIR [--data DIR ...] --out DIR [--steps N] [--batch B] [--resume]
+    [--config JSON] [--device D] [--init-from CHECKPOINT_DIR]``."""
     p = argparse.ArgumentParser(prog="cqtd-train", description="Train the CQTD diffusion model.")
     p.add_argument("--data", required=True, action="append",
                    help="dataset folder (shards, train and val splits); repeat it to train on "
