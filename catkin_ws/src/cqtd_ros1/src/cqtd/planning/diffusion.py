@@ -42,6 +42,9 @@ Goals farther than the window reaches are planned **receding-horizon**: a coarse
 ``reach_m`` apart; each leg is sampled from the previous leg's end state (free yaw at
 sub-goals) and the legs are joined and re-timed as one plan.
 
+The budget is a deadline: a leg finished after it ends the call without a plan ("time budget
+spent"), and the fallback only runs with time left.
+
 ``CQTDPlanner(geometry)`` loads the model once (not planning time): ``models/cqtd`` of the
 repository by default, or ``$CQTD_MODELS_DIR/cqtd``, or ``CQTDConfig.model_dir``.
 """
@@ -240,6 +243,9 @@ class CQTDPlanner:
                             info)
             if leg is None:
                 return None, "", "leg %d of %d: no valid candidate" % (n + 1, len(goals))
+            if self.clock() - t0 > budget:  # a plan after the deadline is no answer in time
+                return None, "", "time budget (%.3g s) spent at leg %d of %d" % (
+                    budget, n + 1, len(goals))
             xy_parts.append(leg.xy if n == 0 else leg.xy[1:])
             yaw_parts.append(leg.yaw if n == 0 else leg.yaw[1:])
             sources.append(leg.source)
