@@ -22,8 +22,11 @@ training state): its weights start both the model and the EMA, its normaliser is
 optimiser and the step count start afresh, and its model, schedule and height window must be
 the run's.
 
-CLI: ``python -m cqtd.learning.train --data DIR --out DIR [--steps N] [--batch B] [--resume]
-[--init-from CHECKPOINT_DIR]``.
+Several dataset folders train together (``--data`` repeated, one height window), and
+``TrainConfig.mirror`` adds every training sample's mirror image (``trajectory.mirror_samples``).
+
+CLI: ``python -m cqtd.learning.train --data DIR [--data DIR ...] --out DIR [--steps N]
+[--batch B] [--resume] [--init-from CHECKPOINT_DIR]``.
 """
 
 import argparse

@@ -266,15 +266,17 @@ class CQTDPlanner:
              ) -> Optional[_Leg]:
         frame = local_frame(start, (goal[0], goal[1], goal[2] if has_yaw else float("nan")))
         leg_task = _leg_task(task, start, headings, goal, has_yaw)
+        # the coarse route, raw (L, C): a candidate itself, and the warm start's initial value
+        route_raw = self._route_init(field, frame, headings, has_yaw) \
+            if self.config.route_candidate or self.config.warm_start > 0 else None
         route = None  # type: Optional[Plan]
         if self.config.route_candidate:  # the cheapest candidate goes first
-            goal_local = np.nan_to_num(frame.goal_local, nan=0.0)
             route, clean, roomy = self._best_valid(emap, leg_task, self._decode(
-                emap, frame, self._route_init(field, frame, headings, goal_local, has_yaw)[None]))
+                emap, frame, route_raw[None]))
             info["clean_samples"] = info.get("clean_samples", 0) + clean
             if roomy:  # valid with room for tracking error: nothing to sample for
                 return _Leg(route.robots_xy, route.robot_yaw, "route")
-        raw = self._sample(emap, field, frame, headings, has_yaw, gen)   # (B, L, C) local
+        raw = self._sample(emap, field, frame, headings, has_yaw, gen, route_raw)  # (B, L, C)
         info["sampled"] = info.get("sampled", 0) + len(raw)
         best, clean, roomy = self._best_valid(emap, leg_task, self._decode(emap, frame, raw))
         info["clean_samples"] = info.get("clean_samples", 0) + clean
@@ -297,7 +299,9 @@ class CQTDPlanner:
         return None
 
     def _sample(self, emap, field, frame: LocalFrame, headings, has_yaw: bool,
-                gen: torch.Generator) -> np.ndarray:
+                gen: torch.Generator, route_raw: Optional[np.ndarray]) -> np.ndarray:
+        """``candidates`` raw trajectories (B, L, C), task frame; the warm-start share starts
+        from ``route_raw`` (the coarse route, needed when ``warm_start`` > 0)."""
         ck, cfg, b = self.ckpt, self.config, self.config.candidates
         z_ref = start_reference_z(emap, self.geom, frame)
         if not math.isfinite(z_ref):
@@ -328,8 +332,7 @@ class CQTDPlanner:
                 ck.model, _rows(cond, b - n_warm), (b - n_warm, self.horizon, self.channels),
                 ck.schedule, inpaint=_rows(inpaint, b - n_warm), **kwargs))
         if n_warm:
-            init = self._route_init(field, frame, headings, goal_local, has_yaw)
-            x_init = torch.from_numpy(np.asarray(ck.normalizer.normalize_traj(init),
+            x_init = torch.from_numpy(np.asarray(ck.normalizer.normalize_traj(route_raw),
                                                  dtype=np.float32))
             parts.append(conditional_sample(
                 ck.model, _rows(cond, n_warm), (n_warm, self.horizon, self.channels),
@@ -339,11 +342,11 @@ class CQTDPlanner:
         x = torch.cat(parts)
         return np.asarray(unnorm(x).double().numpy())
 
-    def _route_init(self, field, frame: LocalFrame, headings, goal_local, has_yaw: bool
-                    ) -> np.ndarray:
+    def _route_init(self, field, frame: LocalFrame, headings, has_yaw: bool) -> np.ndarray:
         """A raw (L, C) trajectory along the coarse route to the goal (task frame): positions
         uniform in arc length, payload yaw from the start's to the goal's (or kept), headings
         the start headings."""
+        goal_local = np.nan_to_num(frame.goal_local, nan=0.0)
         start_xy = np.array(frame.origin[:2])
         goal_xy = frame.xy_to_map(np.array(goal_local[:2]))
         route = frame.xy_to_local(coarse_route(field, start_xy, goal_xy,
