@@ -19,7 +19,7 @@ from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import ScheduleConfig
 from cqtd.learning.trajectory import CHANNEL_NAMES, local_frame, plan_to_channels
 from cqtd.planning.astar import AStarPlanner
-from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner, coarse_route
+from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner, _round_sizes, coarse_route
 from cqtd.terrain.elevation_map import ElevationMap
 
 from team_maps import build_map, straight_task
@@ -123,13 +123,26 @@ def test_repair_pushes_a_run_off_a_rock_and_makes_it_valid(tiny_model):
     field = CostField(emap, GEOM)
     before = planner._decode(emap, frame, noisy[None])[0]
     assert not check_plan(emap, GEOM, task, before).valid
-    fixed = planner._repair(field, frame, noisy[None], False)
+    (fixed,) = list(planner._repair(field, frame, noisy[None], False))
     after = planner._decode(emap, frame, fixed)[0]
     check = check_plan(emap, GEOM, task, after)
     assert check.valid, check.reasons
     c0 = float(trajectory_cost(torch.from_numpy(noisy[None]).float(), field, frame))
     c1 = float(trajectory_cost(torch.from_numpy(fixed).float(), field, frame))
     assert c1 < 0.2 * c0
+    # in rounds: the same steps, the batch handed out after each share of them
+    rounds = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, repair_rounds=4))
+    steps = list(rounds._repair(field, frame, noisy[None], False))
+    assert len(steps) == 4
+    np.testing.assert_allclose(steps[-1], fixed, atol=1e-6)
+    costs = [float(trajectory_cost(torch.from_numpy(x).float(), field, frame)) for x in steps]
+    assert costs[0] < c0 and costs[-1] < 0.2 * c0
+
+
+@pytest.mark.parametrize("n, rounds, sizes", [(8, 1, [8]), (8, 2, [4, 4]), (7, 2, [4, 3]),
+                                              (2, 4, [1, 1]), (40, 3, [14, 13, 13])])
+def test_round_sizes(n, rounds, sizes):
+    assert _round_sizes(n, rounds) == sizes
 
 
 # ----------------------------------------------------------------------------- planning
@@ -209,6 +222,25 @@ def test_the_coarse_route_is_a_candidate_and_named_when_it_wins(tiny_model):
     # a wall in the way: the route is not valid, the samples are drawn
     walled = planner.plan(wall_map(), task, 10.0)
     assert walled.info["sampled"] == planner.config.candidates
+    # in rounds: none of them valid, every round is drawn
+    rounds = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, fallback="none",
+                                          candidate_rounds=4))
+    assert rounds.plan(wall_map(), task, 10.0).info["sampled"] == planner.config.candidates
+
+
+def test_a_round_with_a_candidate_valid_with_the_margin_ends_the_sampling():
+    """The shipped model on open ground (route not offered): its first round (2 of the 8
+    candidates) holds one valid with the margin; the other rounds are not drawn."""
+    emap = build_map((8.0, 8.0), 0.1, (0.05, 0.05))
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    cfg = CQTDConfig(fallback="none", route_candidate=False, candidates=8, candidate_rounds=4)
+    res = CQTDPlanner(GEOM, cfg).plan(emap, task, 10.0)
+    assert res.success and res.info["source"] == "sample"
+    assert res.info["sampled"] == 2
+    assert check_plan(emap, GEOM.widened(cfg.margin_m), task, res.plan).valid
+    one = CQTDPlanner(GEOM, cfg.model_copy(update={"candidate_rounds": 1})).plan(
+        emap, task, 10.0)
+    assert one.success and one.info["sampled"] == 8
 
 
 def test_without_fallback_a_failure_is_reported_not_raised(tiny_model):
