@@ -222,6 +222,19 @@ def test_sampler_is_deterministic_and_pins_start_and_goal():
     assert out[0, -1, :2].tolist() == pytest.approx([0.6, -0.4], abs=1e-6)
 
 
+def test_one_condition_serves_the_whole_batch():
+    """A batch-1 condition is encoded once and used for every trajectory: the same samples
+    as that condition repeated."""
+    one = {k: v[:1] for k, v in condition(2).items()}
+    cond = {k: v.repeat(2, *([1] * (v.ndim - 1))) for k, v in one.items()}
+    s = DiffusionSchedule(ScheduleConfig(num_inference_steps=3))
+
+    def draw(c):
+        return conditional_sample(tiny_model(0), c, (2, 16, 8), s, steps=3,
+                                  generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(draw(one), draw(cond), atol=1e-5)
+
+
 def test_stochastic_sampling_is_seeded():
     a, _, _ = golden_sample(eta=1.0)
     b, _, _ = golden_sample(eta=1.0)

@@ -217,7 +217,8 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
     """Draw S_0 ~ p(S | c) by the reverse process, in normalised space.
 
     model: a ``TrajectoryDenoiser`` (``encode``, ``denoise``); cond: {"height": (B, 2, W, W),
-    "start": (B, 3), "goal": (B, 4)} normalised tensors on the model's device; shape: (B, L, C);
+    "start": (B, 3), "goal": (B, 4)} normalised tensors on the model's device (or batch 1:
+    one condition, encoded once, for all B); shape: (B, L, C);
     steps: DDIM steps (None: the config's); generator: seeds the prior and any eta noise;
     inpaint: x -> x with the known entries overwritten (e.g. an ``Inpainting``), applied before
     every step and to the result; guidance: cost (B,) of the predicted S_0, its gradient
@@ -233,6 +234,8 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
     param = next(model.parameters())
     schedule.set_timesteps(schedule.config.num_inference_steps if steps is None else steps)
     code = model.encode(cond["height"], cond["start"], cond["goal"])  # c, once
+    if code.shape[0] == 1 and shape[0] > 1:  # one condition for the whole batch
+        code = code.expand(shape[0], -1)
     # p(S_K) = N(0, I)
     x = torch.randn(tuple(shape), generator=generator, device=param.device, dtype=param.dtype)
     timesteps = list(schedule.timesteps)

@@ -340,7 +340,7 @@ class CQTDPlanner:
         goal_local = np.nan_to_num(frame.goal_local, nan=0.0)
         goal4 = np.array([[goal_local[0], goal_local[1], goal_local[2], float(has_yaw)]])
         cond = ck.normalizer.normalize_condition(height[None], np.zeros((1, 3)), goal4)
-        cond = {k: torch.from_numpy(v).repeat(b, *([1] * (v.ndim - 1))) for k, v in cond.items()}
+        cond = {k: torch.from_numpy(v) for k, v in cond.items()}  # batch 1: encoded once
         inpaint = self._inpainting(headings - frame.origin[2], goal4, b)
         unnorm = ck.normalizer.unnormalize_traj
 
@@ -358,13 +358,13 @@ class CQTDPlanner:
         parts = []
         if b - n_warm:
             parts.append(conditional_sample(
-                ck.model, _rows(cond, b - n_warm), (b - n_warm, self.horizon, self.channels),
+                ck.model, cond, (b - n_warm, self.horizon, self.channels),
                 ck.schedule, inpaint=_rows(inpaint, b - n_warm), **kwargs))
         if n_warm:
             x_init = torch.from_numpy(np.asarray(ck.normalizer.normalize_traj(route_raw),
                                                  dtype=np.float32))
             parts.append(conditional_sample(
-                ck.model, _rows(cond, n_warm), (n_warm, self.horizon, self.channels),
+                ck.model, cond, (n_warm, self.horizon, self.channels),
                 ck.schedule, inpaint=_rows(inpaint, n_warm),
                 x_init=x_init[None].expand(n_warm, -1, -1),
                 init_step=cfg.warm_start_step, **kwargs))
@@ -509,13 +509,9 @@ def _round_sizes(candidates: int, rounds: int) -> List[int]:
     return [candidates // n + (1 if i < candidates % n else 0) for i in range(n)]
 
 
-def _rows(value, n: int):
-    """The first ``n`` rows of a batch: a condition dict, an ``Inpainting``, or a tensor."""
-    if isinstance(value, dict):
-        return {k: v[:n] for k, v in value.items()}
-    if isinstance(value, Inpainting):
-        return Inpainting(value.mask[:n], value.values[:n])
-    return value[:n]
+def _rows(value: Inpainting, n: int) -> Inpainting:
+    """The first ``n`` rows of an ``Inpainting``."""
+    return Inpainting(value.mask[:n], value.values[:n])
 
 
 def _leg_task(task: Task, start, headings, goal, has_yaw: bool) -> Task:
