@@ -15,6 +15,7 @@ from cqtd.benchmark import (BenchmarkResult, Row, by_source, execution_seed, rea
 from cqtd.cli import main
 from cqtd.planning.astar import AStarPlanner
 from cqtd.planning.base import PlanResult
+from cqtd.planning.registry import ConfiguredPlanner, PlannerSettingsError
 from cqtd.terrain.generator import TerrainConfig
 
 SMALL = TerrainConfig(size_m=8.0, start_goal_distance_m=(3.0, 5.0), gate_edge_clearance_m=2.0,
@@ -212,6 +213,27 @@ def test_workers_need_names_or_factories(geom):
         run_benchmark(["astar"], geom, SEED, 1, 1, BUDGET_S, 1.0, config=SMALL, workers=0)
 
 
+def test_seed_step_and_planner_settings(geom, tmp_path):
+    """Every tenth map, a planner with settings run by the workers; the settings are written
+    with the results and read back."""
+    tuned = ConfiguredPlanner("astar", {"heuristic_weight": 2.0})
+    res = run_benchmark([tuned], geom, SEED + 9, 2, 1, BUDGET_S, 1.0, config=SMALL,
+                        execute=False, workers=2, seed_step=10)
+    assert [r.map_seed for r in res.rows] == [SEED + 9, SEED + 19]
+    assert [r.planner for r in res.rows] == ["astar", "astar"]
+    assert res.settings == {"astar": {"heuristic_weight": 2.0}}
+    out = str(tmp_path / "tuned")
+    write_results(out, res, summarise(res, BUDGET_S), "cqtd benchmark ...")
+    with open(os.path.join(out, "table.md")) as f:
+        assert 'Settings of astar: `{"heuristic_weight": 2.0}`' in f.read()
+    assert read_results(out)[0].settings == res.settings
+    with pytest.raises(PlannerSettingsError, match="heuristic"):
+        run_benchmark([ConfiguredPlanner("astar", {"heuristic": 2.0})], geom, SEED, 1, 1,
+                      BUDGET_S, 1.0, config=SMALL, workers=2)
+    with pytest.raises(ValueError, match="seed_step"):
+        run_benchmark(["astar"], geom, SEED, 1, 1, BUDGET_S, 1.0, config=SMALL, seed_step=0)
+
+
 def test_execution_seed_differs_per_task_and_map():
     seeds = {execution_seed(s, t) for s in (SEED, SEED + 1) for t in range(5)}
     assert len(seeds) == 10
@@ -229,9 +251,30 @@ def test_cli_benchmark_flags(tmp_path, capsys):
     assert len(rows) == 1 and rows[0]["executed"] == ""
 
 
+def test_cli_benchmark_planner_settings_and_seed_step(tmp_path):
+    settings = tmp_path / "astar.json"
+    settings.write_text('{"heuristic_weight": 2.0}')
+    out = str(tmp_path / "cli")
+    rc = main(["benchmark", "--planners", "astar", "--planner-settings", "astar=%s" % settings,
+               "--first-seed", str(SEED + 9), "--seed-step", "10", "--maps", "2",
+               "--tasks-per-map", "1", "--time-budget", "0.001", "--feasibility-budget", "0",
+               "--no-execute", "--out", out])
+    assert rc == 0
+    with open(os.path.join(out, "per_task.csv")) as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["map_seed"]) for r in rows] == [SEED + 9, SEED + 19]
+    assert all(r["feasible"] == "unknown" for r in rows if r["success"] == "0")  # no re-run
+    with open(os.path.join(out, "summary.json")) as f:
+        assert json.load(f)["settings"] == {"astar": {"heuristic_weight": 2.0}}
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--planners", "nosuch"], "unknown planner"),
     (["--workers", "0"], "--workers"),
+    (["--seed-step", "0"], "--seed-step"),
+    (["--planner-settings", "astar"], "NAME=FILE"),
+    (["--planner-settings", "cqtd=x.json"], "not among --planners"),
+    (["--planner-settings", "astar=/nonexistent.json"], "cannot read"),
 ])
 def test_cli_benchmark_errors(tmp_path, capsys, argv, message):
     rc = main(["benchmark", "--maps", "1", "--tasks-per-map", "1", "--out",

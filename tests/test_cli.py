@@ -146,6 +146,23 @@ def test_unknown_planner(tmp_path, capsys):
     assert_one_line_error(capsys, rc, "warp-drive", "astar")
 
 
+def test_planner_settings(tmp_path, capsys):
+    path = small_task_file(tmp_path / "tasks.npz")
+    good = tmp_path / "astar.json"
+    good.write_text('{"step_m": 0.2, "heuristic_weight": 2.0}')
+    plan = tmp_path / "p.json"
+    assert main(["plan", "--tasks", path, "--planner-settings", str(good), "--out", str(plan),
+                 "--time-budget", "20"]) == 0
+    assert main(["check", path, str(plan)]) == 0
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"step_meters": 0.2}')
+    rc = main(["plan", "--tasks", path, "--planner-settings", str(bad), "--out", str(plan)])
+    assert_one_line_error(capsys, rc, "step_meters", "planner astar")
+    rc = main(["plan", "--tasks", path, "--planner-settings", str(tmp_path / "none.json"),
+               "--out", str(plan)])
+    assert_one_line_error(capsys, rc, "none.json")
+
+
 def test_bad_time_budget(tmp_path, capsys):
     path = small_task_file(tmp_path / "tasks.npz")
     rc = main(["plan", "--tasks", path, "--time-budget", "0", "--out", str(tmp_path / "p")])

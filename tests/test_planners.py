@@ -15,7 +15,8 @@ import pytest
 from cqtd.checking.checker import check_plan
 from cqtd.planning.astar import AStarPlanner
 from cqtd.planning.base import Planner, PlanResult
-from cqtd.planning.registry import UnknownPlannerError, make_planner, planner_names
+from cqtd.planning.registry import (PlannerSettingsError, UnknownPlannerError, check_settings,
+                                    make_planner, planner_names)
 from cqtd.team.constraints import interpolate_segments
 from cqtd.team.kinematics import team_pose
 
@@ -82,6 +83,27 @@ def test_registry():
     assert planner_names() == sorted(planner_names())
     with pytest.raises(UnknownPlannerError, match="astar"):
         make_planner("no-such-planner", None)
+
+
+def test_planner_settings_override_the_config_defaults(geom):
+    astar = make_planner("astar", geom, {"step_m": 0.2, "heuristic_weight": 2.0})
+    assert astar.cfg.step_m == 0.2 and astar.cfg.heuristic_weight == 2.0
+    assert make_planner("rrtstar", geom, {"max_iterations": 50}).cfg.max_iterations == 50
+    check_settings("cqtd", {"candidates": 4, "fallback": "none", "model_dir": "/nowhere"})
+    check_settings("dqn", {"model_dir": "/nowhere", "max_steps": 10})  # nothing is loaded
+    for name, bad, field in [("astar", {"step_meters": 0.2}, "step_meters"),
+                             ("rrtstar", {"goal_bias": 2.0}, "goal_bias"),
+                             ("cqtd", {"candidates": 0}, "candidates"),
+                             ("cqtd", {"fallback": "rrt"}, "fallback"),
+                             ("dqn", {"model_dir": 3}, "model_dir"),
+                             ("dqn", {"max_step": 3}, "max_step")]:
+        with pytest.raises(PlannerSettingsError, match=field) as err:
+            make_planner(name, geom, bad)
+        assert "planner %s" % name in str(err.value)
+    with pytest.raises(PlannerSettingsError, match="mapping"):
+        check_settings("astar", [1, 2])
+    with pytest.raises(UnknownPlannerError):
+        check_settings("warp", {})
 
 
 def test_planner_is_a_planner(planner):

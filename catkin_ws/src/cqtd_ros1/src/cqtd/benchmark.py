@@ -40,7 +40,8 @@ if TYPE_CHECKING:  # the execution stack (estimation, filterpy) loads only when 
 TEST_FIRST_SEED = 1_000_000
 
 #: A planner as run_benchmark takes it: a registry name, a factory(geometry) -> Planner (a
-#: planner class will do), or a built planner (one worker only).
+#: planner class will do; ``registry.ConfiguredPlanner`` for a named planner with settings),
+#: or a built planner (one worker only).
 PlannerSpec = Union[str, Callable[[TeamGeometry], Planner], Planner]
 
 
@@ -71,6 +72,7 @@ class BenchmarkResult:
     workers: int = 1
     executed: bool = False   # the valid plans were run closed-loop
     execute_planners: Optional[List[str]] = None  # ... of these planners only (None: all)
+    settings: Dict[str, Dict[str, Any]] = field(default_factory=dict)  # planner -> settings
 
 
 def machine_description() -> str:
@@ -171,9 +173,10 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
                   feasibility_budget_s: float, reference: Optional[PlannerSpec] = None,
                   config: Optional[TerrainConfig] = None, progress=None, execute: bool = True,
                   execution: Optional["ExecutionConfig"] = None, workers: int = 1,
-                  execute_planners: Optional[Sequence[str]] = None) -> BenchmarkResult:
-    """Generate ``n_maps`` x ``tasks_per_map`` tasks from ``first_seed`` and run every planner
-    on each, interleaved. ``reference`` (an ``astar``) settles the feasibility of tasks no
+                  execute_planners: Optional[Sequence[str]] = None,
+                  seed_step: int = 1) -> BenchmarkResult:
+    """Generate ``n_maps`` x ``tasks_per_map`` tasks on the map seeds ``first_seed``,
+    ``first_seed + seed_step``, ... and run every planner on each, interleaved. ``reference`` (an ``astar``) settles the feasibility of tasks no
     planner solved, with ``feasibility_budget_s``. ``execute``: run every valid plan
     closed-loop (``execution`` settings; the seed from ``execution_seed``), or only those of
     the planners named in ``execute_planners`` when given. ``workers`` > 1:
@@ -182,16 +185,20 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
 
     Raises:
         UnknownPlannerError: a planner name the registry does not know.
-        ValueError: ``workers`` < 1, or built planners with ``workers`` > 1.
+        ValueError: ``workers`` < 1, ``seed_step`` < 1, or built planners with ``workers`` > 1.
     """
     if workers < 1:
         raise ValueError("workers must be >= 1, got %d" % workers)
-    from cqtd.planning.registry import make_planner, planner_names
+    if seed_step < 1:
+        raise ValueError("seed_step must be >= 1, got %d" % seed_step)
+    from cqtd.planning.registry import ConfiguredPlanner, check_settings
 
     specs = list(planners) + ([reference] if reference is not None else [])
-    for spec in specs:
-        if isinstance(spec, str) and spec not in planner_names():
-            make_planner(spec, geom)          # raises UnknownPlannerError naming the choices
+    for spec in specs:  # unknown names and bad settings fail here, before any worker starts
+        if isinstance(spec, str):
+            check_settings(spec)
+        elif isinstance(spec, ConfiguredPlanner):
+            check_settings(spec.name, spec.settings)
     if execute and execution is None:
         from cqtd.execution import ExecutionConfig
 
@@ -199,10 +206,12 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
     setup = _Setup(list(planners), reference, geom, tasks_per_map, time_budget_s,
                    feasibility_budget_s, config, execute, execution,
                    None if execute_planners is None else list(execute_planners))
-    seeds = list(range(first_seed, first_seed + n_maps))
+    seeds = [first_seed + i * seed_step for i in range(n_maps)]
     result = BenchmarkResult(machine=machine_description(), workers=min(workers, max(n_maps, 1)),
                              executed=execute,
-                             execute_planners=setup.execute_planners if execute else None)
+                             execute_planners=setup.execute_planners if execute else None,
+                             settings={p.name: dict(p.settings) for p in planners
+                                       if isinstance(p, ConfiguredPlanner) and p.settings})
     if result.workers <= 1:
         runner = _Runner(setup)
         for seed in seeds:
@@ -389,7 +398,8 @@ def read_results(out_dir: str) -> Tuple[BenchmarkResult, float, str]:
         raise ValueError("%s/summary.json: no single time budget" % out_dir)
     result = BenchmarkResult(machine=meta.get("machine", ""), workers=meta.get("workers", 1),
                              executed=bool(meta.get("executed")),
-                             execute_planners=meta.get("execute_planners"))
+                             execute_planners=meta.get("execute_planners"),
+                             settings=meta.get("settings") or {})
     with open(os.path.join(out_dir, "per_task.csv"), newline="") as f:
         for c in csv.DictReader(f):
             result.rows.append(Row(
@@ -428,16 +438,20 @@ def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump({"machine": result.machine, "workers": result.workers,
                    "executed": result.executed, "execute_planners": result.execute_planners,
-                   "command": command, "planners": summary, "by_source": sources}, f,
-                  indent=2)
+                   "command": command, "settings": result.settings, "planners": summary,
+                   "by_source": sources}, f, indent=2)
     workers = ("" if result.workers <= 1 else
                "  \nWorkers: %d processes (planning times measured with that many running)"
                % result.workers)
     lines = ["# Planner benchmark", "", "Command: `%s`  " % command,
-             "Machine: %s%s" % (result.machine, workers), "",
-             "| planner | success rate | planning time (s) median / mean | path length (m) "
-             "| path ratio vs astar | time ratio vs astar | execution success |",
-             "|---|---|---|---|---|---|---|"]
+             "Machine: %s%s" % (result.machine, workers)]
+    for name, values in sorted(result.settings.items()):
+        lines[-1] += "  "
+        lines.append("Settings of %s: `%s`" % (name, json.dumps(values, sort_keys=True)))
+    lines += ["",
+              "| planner | success rate | planning time (s) median / mean | path length (m) "
+              "| path ratio vs astar | time ratio vs astar | execution success |",
+              "|---|---|---|---|---|---|---|"]
     for name, s in summary.items():
         lines.append("| %s | %s (%d / %d) | %s / %s | %s | %s | %s | %s |" % (
             name, _num(100 * s["success_rate"], "%.1f%%"), s["solved"], s["tasks"],

@@ -6,9 +6,10 @@ planner -- is one line on stderr ("cqtd: error: ...") and exit code 2, never a t
 """
 
 import argparse
+import json
 import os
 import sys
-from typing import List, Optional
+from typing import Any, Dict, List, Optional
 
 from cqtd.benchmark import TEST_FIRST_SEED
 from cqtd.calibration import DEFAULT_CALIBRATION_DIR, CalibrationError, TeamGeometry
@@ -59,7 +60,9 @@ def cmd_plan(args) -> int:
     import numpy as np
 
     geom = _geometry(args)
-    planner = make_planner(args.planner, geom)
+    settings = _planner_settings(["%s=%s" % (args.planner, args.planner_settings)],
+                                 [args.planner]) if args.planner_settings else {}
+    planner = make_planner(args.planner, geom, settings.get(args.planner))
     ts = load_tasks(args.tasks)
     if args.time_budget <= 0:
         raise CliError("--time-budget must be positive, got %g" % args.time_budget)
@@ -134,11 +137,40 @@ def _names(text: str) -> List[str]:
     return [n.strip() for n in text.split(",") if n.strip()]
 
 
+def _planner_settings(items: List[str], names: List[str]) -> Dict[str, Dict[str, Any]]:
+    """``--planner-settings NAME=FILE.json`` items -> {name: settings}, each checked against
+    the planner's config (no model loaded)."""
+    from cqtd.planning.registry import check_settings
+
+    out = {}  # type: Dict[str, Dict[str, Any]]
+    for item in items:
+        name, sep, path = item.partition("=")
+        name = name.strip()
+        if not sep or not name or not path:
+            raise CliError("--planner-settings %r: expected NAME=FILE.json" % item)
+        if name not in names:
+            raise CliError("--planner-settings %s: %s is not among --planners (%s)"
+                           % (item, name, ", ".join(names)))
+        try:
+            with open(path) as f:
+                values = json.load(f)
+        except (OSError, ValueError) as err:
+            raise CliError("--planner-settings %s: cannot read %s (%s)" % (item, path, err)) \
+                from None
+        try:
+            check_settings(name, values)
+        except ValueError as err:
+            raise CliError("--planner-settings %s: %s" % (item, err)) from None
+        out[name] = values
+    return out
+
+
 def cmd_benchmark(args) -> int:
     from tqdm import tqdm
 
     from cqtd.benchmark import read_results, run_benchmark, summarise, write_results
     from cqtd.execution import ExecutionConfig
+    from cqtd.planning.registry import ConfiguredPlanner
 
     if args.report:
         try:
@@ -156,13 +188,19 @@ def cmd_benchmark(args) -> int:
     names = _names(args.planners)
     if not names:
         raise CliError("--planners: no planner named")
+    if args.seed_step < 1:
+        raise CliError("--seed-step must be at least 1, got %d" % args.seed_step)
+    settings = _planner_settings(args.planner_settings, names)
+    planners = [ConfiguredPlanner(n, settings[n]) if n in settings else n for n in names]
     execution = None if args.no_execute else ExecutionConfig(calibration_dir=args.calibration)
     with tqdm(total=args.maps * args.tasks_per_map, desc="benchmark", unit="task") as bar:
-        result = run_benchmark(names, geom, args.first_seed, args.maps, args.tasks_per_map,
-                               args.time_budget, args.feasibility_budget, "astar",
+        result = run_benchmark(planners, geom, args.first_seed, args.maps, args.tasks_per_map,
+                               args.time_budget, args.feasibility_budget,
+                               "astar" if args.feasibility_budget > 0 else None,
                                progress=bar, execute=not args.no_execute, execution=execution,
                                workers=args.workers,
-                               execute_planners=_names(args.execute_planners) or None)
+                               execute_planners=_names(args.execute_planners) or None,
+                               seed_step=args.seed_step)
     summary = summarise(result, args.time_budget)
     command = "cqtd " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("cqtd") else \
         "cqtd benchmark ..."
@@ -233,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plan", help="plan every task of a task file")
     pl.add_argument("--tasks", required=True, help="SPEC 3 task file")
     pl.add_argument("--planner", default="astar")
+    pl.add_argument("--planner-settings", default="", metavar="FILE",
+                    help="a JSON object of the planner's config fields")
     pl.add_argument("--time-budget", type=float, default=10.0, help="s per task")
     pl.add_argument("--out", required=True, help="SPEC 4 plan file to write")
     pl.set_defaults(func=cmd_plan)
@@ -256,8 +296,15 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--maps", type=int, default=20)
     b.add_argument("--tasks-per-map", type=int, default=5)
     b.add_argument("--time-budget", type=float, default=10.0, help="s per task and planner")
+    b.add_argument("--seed-step", type=int, default=1,
+                   help="map seeds first, first + step, ... (10 with a first seed ending in "
+                        "9: the validation split's maps)")
+    b.add_argument("--planner-settings", action="append", default=[], metavar="NAME=FILE",
+                   help="a JSON object of the planner's config fields (e.g. cqtd's model_dir, "
+                        "fallback); repeatable, one per planner")
     b.add_argument("--feasibility-budget", type=float, default=120.0,
-                   help="s for the astar re-run that settles unsolved tasks' feasibility")
+                   help="s for the astar re-run that settles unsolved tasks' feasibility "
+                        "(0: no re-run; unsolved tasks stay unknown)")
     b.add_argument("--out", default="results/benchmark")
     b.add_argument("--workers", type=int, default=1,
                    help="processes, one map at a time each (default 1: in this process)")

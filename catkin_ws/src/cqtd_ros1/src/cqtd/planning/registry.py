@@ -1,45 +1,122 @@
-"""Planners by name, for the command line, the benchmark and the planner node."""
+"""Planners by name, for the command line, the benchmark and the planner node.
 
-from typing import Callable, Dict, List
+A planner may be given *settings*: a dict of its config's fields (``AStarConfig``,
+``RRTStarConfig``, ``CQTDConfig``, ``DQNPlannerConfig`` plus ``model_dir`` for ``dqn``),
+validated before anything is built; a wrong key or value is a ``PlannerSettingsError`` that
+names the planner and the field. ``ConfiguredPlanner(name, settings)`` is the picklable
+factory the benchmark's worker processes build from.
+"""
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, List, NamedTuple, Optional
 
 from cqtd.calibration import TeamGeometry
-from cqtd.planning.astar import AStarPlanner
+from cqtd.planning.astar import AStarConfig, AStarPlanner
 from cqtd.planning.base import Planner
-from cqtd.planning.rrtstar import RRTStarPlanner
-
-
-def _cqtd(geometry: TeamGeometry) -> Planner:
-    from cqtd.planning.diffusion import CQTDPlanner  # torch: imported only when asked for
-    return CQTDPlanner(geometry)
-
-
-def _dqn(geometry: TeamGeometry) -> Planner:
-    from cqtd.planning.dqn import DQNPlanner
-    return DQNPlanner(geometry)
+from cqtd.planning.rrtstar import RRTStarConfig, RRTStarPlanner
 
 
 class UnknownPlannerError(ValueError):
     """A planner name that no planner answers to."""
 
 
-#: name -> factory(geometry) -> Planner. The learned planners load their model from models/.
-_FACTORIES: Dict[str, Callable[[TeamGeometry], Planner]] = {
-    "astar": AStarPlanner,
-    "cqtd": _cqtd,
-    "dqn": _dqn,
-    "rrtstar": RRTStarPlanner,
+class PlannerSettingsError(ValueError):
+    """Settings a planner's config does not accept."""
+
+
+def _parse(name: str, cls, settings: Dict[str, Any]):
+    """``settings`` as an instance of the config class ``cls`` (pydantic or dataclass)."""
+    try:
+        if hasattr(cls, "model_validate"):
+            return cls.model_validate(settings)
+        return cls(**settings)
+    except (TypeError, ValueError) as err:
+        raise PlannerSettingsError("planner %s: bad settings %s: %s"
+                                   % (name, settings, err)) from None
+
+
+def _cqtd_config(settings: Dict[str, Any]):
+    from cqtd.planning.diffusion import CQTDConfig  # torch: imported only when asked for
+    return _parse("cqtd", CQTDConfig, settings)
+
+
+def _cqtd(geometry: TeamGeometry, config) -> Planner:
+    from cqtd.planning.diffusion import CQTDPlanner
+    return CQTDPlanner(geometry, config)
+
+
+def _dqn_config(settings: Dict[str, Any]):
+    from cqtd.planning.dqn import DQNPlannerConfig
+    rest = dict(settings)
+    model_dir = rest.pop("model_dir", None)
+    if model_dir is not None and not isinstance(model_dir, str):
+        raise PlannerSettingsError("planner dqn: model_dir must be a folder path, got %r"
+                                   % (model_dir,))
+    return model_dir, _parse("dqn", DQNPlannerConfig, rest)
+
+
+def _dqn(geometry: TeamGeometry, config) -> Planner:
+    from cqtd.planning.dqn import DQNPlanner
+    model_dir, cfg = config
+    return DQNPlanner(geometry, model_dir, cfg)
+
+
+class _Entry(NamedTuple):
+    config: Callable[[Dict[str, Any]], Any]        # settings -> validated config
+    build: Callable[[TeamGeometry, Any], Planner]  # (geometry, config) -> planner
+
+
+#: name -> how its settings are read and the planner built. The learned planners load their
+#: model from models/ unless their settings name another folder.
+_PLANNERS: Dict[str, _Entry] = {
+    "astar": _Entry(lambda s: _parse("astar", AStarConfig, s), AStarPlanner),
+    "cqtd": _Entry(_cqtd_config, _cqtd),
+    "dqn": _Entry(_dqn_config, _dqn),
+    "rrtstar": _Entry(lambda s: _parse("rrtstar", RRTStarConfig, s), RRTStarPlanner),
 }
 
 
 def planner_names() -> List[str]:
-    return sorted(_FACTORIES)
+    return sorted(_PLANNERS)
 
 
-def make_planner(name: str, geometry: TeamGeometry) -> Planner:
-    """Construct the planner called ``name`` for the team ``geometry``."""
+def _entry(name: str) -> _Entry:
     try:
-        factory = _FACTORIES[name]
+        return _PLANNERS[name]
     except KeyError:
         raise UnknownPlannerError("unknown planner %r (available: %s)"
                                   % (name, ", ".join(planner_names()))) from None
-    return factory(geometry)
+
+
+def _config(name: str, settings: Optional[Dict[str, Any]]):
+    """(the planner's entry, its validated config)."""
+    entry = _entry(name)
+    if settings is not None and not isinstance(settings, dict):
+        raise PlannerSettingsError("planner %s: settings must be a mapping of config fields, "
+                                   "got %r" % (name, settings))
+    return entry, entry.config(dict(settings or {}))
+
+
+def check_settings(name: str, settings: Optional[Dict[str, Any]] = None) -> None:
+    """Raise ``UnknownPlannerError`` / ``PlannerSettingsError`` as ``make_planner`` would,
+    without building the planner (no model is loaded)."""
+    _config(name, settings)
+
+
+def make_planner(name: str, geometry: TeamGeometry,
+                 settings: Optional[Dict[str, Any]] = None) -> Planner:
+    """Construct the planner called ``name`` for the team ``geometry``, with its config's
+    defaults overridden by ``settings``."""
+    entry, config = _config(name, settings)
+    return entry.build(geometry, config)
+
+
+@dataclass(frozen=True)
+class ConfiguredPlanner:
+    """A registry planner with settings, as a picklable factory(geometry) -> Planner."""
+
+    name: str
+    settings: Dict[str, Any] = field(default_factory=dict)
+
+    def __call__(self, geometry: TeamGeometry) -> Planner:
+        return make_planner(self.name, geometry, self.settings)
