@@ -90,11 +90,13 @@ def test_plans_follows_the_clock_and_succeeds(ros_master, geom, map_file):
     team = Team(ns, geom, xy, [START[2] + math.pi / 2] * 2)
     plans = Recorder(ns + "/team/plan", TeamPlan)
     progress = Recorder(ns + "/team/progress", TeamProgress)
-    proc = start_planner(ros_master, ns, map_file=map_file)
+    proc = start_planner(ros_master, ns, map_file=map_file,
+                         planner_settings={"candidates": 4, "candidate_rounds": 2})
     try:
         client = _client(ns)
         client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
         wait_for(lambda: plans.last is not None, 20.0, "a plan")
+        assert plans.last.planner == "cqtd"
         plan = msg_to_plan(plans.last)
         task = Task(START, GOAL + (float("nan"),), (START[2] + math.pi / 2,) * 2)
         assert check_plan(flat_map(), geom, task, plan).valid

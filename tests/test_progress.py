@@ -71,6 +71,15 @@ def test_planner_yaml_matches_the_models():
     assert ExecutiveConfig.model_validate(executive) == ExecutiveConfig()
 
 
+def test_planner_settings_are_checked_with_the_config():
+    cfg = ExecutiveConfig(planner="astar", planner_settings={"heuristic_weight": 2.0})
+    assert cfg.planner_settings == {"heuristic_weight": 2.0}
+    with pytest.raises(ValueError, match="step_meters"):
+        ExecutiveConfig(planner="astar", planner_settings={"step_meters": 0.2})
+    with pytest.raises(ValueError, match="candidates"):
+        ExecutiveConfig(planner="cqtd", planner_settings={"candidates": -1})
+
+
 def test_executive_plans_from_the_team_pose_and_asks_to_replan_when_strayed(geom):
     emap = ElevationMap(np.zeros((80, 100), np.float32), 0.1, (0.05, 0.05))
     ex = TransportExecutive(ExecutiveConfig(replan_cooldown=0.0), geom,

@@ -9,10 +9,10 @@ the remaining path, or someone asked.
 
 import math
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from cqtd.angles import angle_diff
 from cqtd.calibration import TeamGeometry
@@ -31,6 +31,9 @@ class ExecutiveConfig(StrictModel):
 
     planner: str = Field("cqtd", min_length=1,
                          description="planner name (cqtd, astar, rrtstar, dqn)")
+    planner_settings: Dict[str, Any] = Field(
+        default_factory=dict, description="the planner's config fields to override "
+                                          "(cqtd.planning.registry); {} = its defaults")
     time_budget: float = Field(10.0, gt=0.0, le=600.0, description="s per planning call")
     replan_deviation: float = Field(0.5, gt=0.0, le=5.0,
                                     description="m: replan when a robot is this far off its "
@@ -40,6 +43,14 @@ class ExecutiveConfig(StrictModel):
     goal_tolerance: float = Field(0.2, gt=0.0, le=1.0, description="m: payload at the goal")
     goal_yaw_tolerance_deg: float = Field(15.0, gt=0.0, le=180.0, description="deg")
     progress: ProgressConfig = ProgressConfig()
+
+    @model_validator(mode="after")
+    def _settings_fit_the_planner(self) -> "ExecutiveConfig":
+        if self.planner_settings:  # a wrong field is a start-up error, like an unknown key
+            from cqtd.planning.registry import check_settings
+
+            check_settings(self.planner, self.planner_settings)
+        return self
 
 
 @dataclass(frozen=True)
