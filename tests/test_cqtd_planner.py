@@ -19,7 +19,7 @@ from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import ScheduleConfig
 from cqtd.learning.trajectory import CHANNEL_NAMES, local_frame, plan_to_channels
 from cqtd.planning.astar import AStarPlanner
-from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner, _round_sizes, coarse_route
+from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner, _shares, coarse_route
 from cqtd.terrain.elevation_map import ElevationMap
 
 from team_maps import build_map, straight_task
@@ -119,7 +119,7 @@ def test_repair_pushes_a_run_off_a_rock_and_makes_it_valid(tiny_model):
     frame, raw = expert_channels(emap, task)   # astar's detour around the rock
     noisy = raw.copy()
     noisy[:, 0] *= 0.7                         # the detour pulled 30 % back onto the rock
-    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model))
+    planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, repair_rounds=1))
     field = CostField(emap, GEOM)
     before = planner._decode(emap, frame, noisy[None])[0]
     assert not check_plan(emap, GEOM, task, before).valid
@@ -141,8 +141,8 @@ def test_repair_pushes_a_run_off_a_rock_and_makes_it_valid(tiny_model):
 
 @pytest.mark.parametrize("n, rounds, sizes", [(8, 1, [8]), (8, 2, [4, 4]), (7, 2, [4, 3]),
                                               (2, 4, [1, 1]), (40, 3, [14, 13, 13])])
-def test_round_sizes(n, rounds, sizes):
-    assert _round_sizes(n, rounds) == sizes
+def test_shares(n, rounds, sizes):
+    assert _shares(n, rounds) == sizes
 
 
 # ----------------------------------------------------------------------------- planning
@@ -222,25 +222,6 @@ def test_the_coarse_route_is_a_candidate_and_named_when_it_wins(tiny_model):
     # a wall in the way: the route is not valid, the samples are drawn
     walled = planner.plan(wall_map(), task, 10.0)
     assert walled.info["sampled"] == planner.config.candidates
-    # in rounds: none of them valid, every round is drawn
-    rounds = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, fallback="none",
-                                          candidate_rounds=4))
-    assert rounds.plan(wall_map(), task, 10.0).info["sampled"] == planner.config.candidates
-
-
-def test_a_round_with_a_candidate_valid_with_the_margin_ends_the_sampling():
-    """The shipped model on open ground (route not offered): its first round (2 of the 8
-    candidates) holds one valid with the margin; the other rounds are not drawn."""
-    emap = build_map((8.0, 8.0), 0.1, (0.05, 0.05))
-    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
-    cfg = CQTDConfig(fallback="none", route_candidate=False, candidates=8, candidate_rounds=4)
-    res = CQTDPlanner(GEOM, cfg).plan(emap, task, 10.0)
-    assert res.success and res.info["source"] == "sample"
-    assert res.info["sampled"] == 2
-    assert check_plan(emap, GEOM.widened(cfg.margin_m), task, res.plan).valid
-    one = CQTDPlanner(GEOM, cfg.model_copy(update={"candidate_rounds": 1})).plan(
-        emap, task, 10.0)
-    assert one.success and one.info["sampled"] == 8
 
 
 def test_without_fallback_a_failure_is_reported_not_raised(tiny_model):

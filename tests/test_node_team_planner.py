@@ -91,7 +91,7 @@ def test_plans_follows_the_clock_and_succeeds(ros_master, geom, map_file):
     plans = Recorder(ns + "/team/plan", TeamPlan)
     progress = Recorder(ns + "/team/progress", TeamProgress)
     proc = start_planner(ros_master, ns, map_file=map_file,
-                         planner_settings={"candidates": 4, "candidate_rounds": 2})
+                         planner_settings={"candidates": 4, "repair_rounds": 2})
     try:
         client = _client(ns)
         client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))

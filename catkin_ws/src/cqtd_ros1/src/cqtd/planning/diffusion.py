@@ -8,10 +8,9 @@ One ``plan`` call:
 2. **Route first** (with ``route_candidate``): the coarse 2-D route (below) decoded and
    re-timed as in 3 is checked before anything is sampled; valid with the margin of 4, it is
    the leg (``info["source"] = "route"``) and nothing is sampled for it.
-   **Sample** ``candidates`` trajectories with DDIM, in ``candidate_rounds`` batches (a batch
-   holding a candidate valid with the margin of 4 ends the sampling; 3-4 run per batch) -- a
-   ``warm_start`` share of them from the coarse 2-D route (below) noised to step
-   ``warm_start_step`` (SDEdit), the rest from pure noise --
+   **Sample** a batch of ``candidates`` trajectories with DDIM (the height window encoded
+   once for all) -- a ``warm_start`` share of them from the coarse 2-D route (below) noised
+   to step ``warm_start_step`` (SDEdit), the rest from pure noise --
    (``schedule.conditional_sample``): the start pose and both start headings, and the goal
    position (and yaw when the goal has one), are pinned by inpainting; during the last
    ``guidance_steps`` steps the S_0 estimate is moved down the gradient of the
@@ -89,12 +88,7 @@ class CQTDConfig(StrictModel):
     """Sampling, selection, repair and fallback settings of the ``cqtd`` planner."""
 
     model_dir: Optional[str] = Field(None, description="checkpoint folder; None = the default")
-    candidates: int = Field(8, ge=1, le=1024, description="trajectories sampled per window, "
-                                                          "at most")
-    candidate_rounds: int = Field(1, ge=1, le=64,
-                                  description="the candidates are sampled in this many "
-                                              "batches; one holding a candidate valid with "
-                                              "the margin ends the sampling")
+    candidates: int = Field(8, ge=1, le=1024, description="trajectories sampled per window")
     inference_steps: int = Field(8, ge=1, le=1000, description="DDIM steps")
     guidance_steps: int = Field(3, ge=0, le=1000, description="last steps with cost guidance")
     guidance_scale: float = Field(1.0, ge=0.0, description="normalised units per unit "
@@ -105,7 +99,7 @@ class CQTDConfig(StrictModel):
     guidance_iters: int = Field(2, ge=1, le=100, description="gradient steps per guided step")
     repair_candidates: int = Field(2, ge=0, le=1024, description="candidates repaired")
     repair_iters: int = Field(40, ge=0, le=10000, description="gradient steps per repair")
-    repair_rounds: int = Field(1, ge=1, le=64,
+    repair_rounds: int = Field(4, ge=1, le=64,
                                description="the repair steps run in this many shares, the "
                                            "repaired candidates checked after each; one valid "
                                            "with the margin ends the repair")
@@ -287,21 +281,10 @@ class CQTDPlanner:
             info["clean_samples"] = info.get("clean_samples", 0) + clean
             if roomy:  # valid with room for tracking error: nothing to sample for
                 return _Leg(route.robots_xy, route.robot_yaw, "route")
-        # candidates in rounds: a round with a candidate valid with the margin ends the search
-        raws, best, roomy = [], None, False  # type: List[np.ndarray], Optional[Plan], bool
-        for size in _round_sizes(self.config.candidates, self.config.candidate_rounds):
-            if raws and self.clock() - t0 > budget:
-                break
-            raw = self._sample(emap, field, frame, headings, has_yaw, gen, route_raw, size)
-            raws.append(raw)
-            info["sampled"] = info.get("sampled", 0) + len(raw)
-            found, clean, roomy = self._best_valid(emap, leg_task,
-                                                   self._decode(emap, frame, raw))
-            info["clean_samples"] = info.get("clean_samples", 0) + clean
-            if found is not None and (roomy or best is None or _length(found) < _length(best)):
-                best = found
-            if roomy:
-                break
+        raw = self._sample(emap, field, frame, headings, has_yaw, gen, route_raw)  # (B, L, C)
+        info["sampled"] = info.get("sampled", 0) + len(raw)
+        best, clean, roomy = self._best_valid(emap, leg_task, self._decode(emap, frame, raw))
+        info["clean_samples"] = info.get("clean_samples", 0) + clean
         if route is not None and not roomy and (best is None or _length(route) < _length(best)):
             return _Leg(route.robots_xy, route.robot_yaw, "route")  # valid, without the room
         if best is not None:
@@ -310,11 +293,10 @@ class CQTDPlanner:
             return None
         if self.clock() - t0 > budget:
             return None
-        raw = np.concatenate(raws)
         with torch.no_grad():
             cost = trajectory_cost(torch.from_numpy(raw).float(), field, frame, self.weights)
         order = np.argsort(cost.numpy())[:self.config.repair_candidates]
-        best = None
+        best = None  # the repair in shares, checked after each
         for fixed in self._repair(field, frame, raw[order], has_yaw):
             found, clean, roomy = self._best_valid(emap, leg_task,
                                                    self._decode(emap, frame, fixed))
@@ -328,10 +310,10 @@ class CQTDPlanner:
         return None
 
     def _sample(self, emap, field, frame: LocalFrame, headings, has_yaw: bool,
-                gen: torch.Generator, route_raw: Optional[np.ndarray], b: int) -> np.ndarray:
-        """``b`` raw trajectories (B, L, C), task frame; the warm-start share starts from
-        ``route_raw`` (the coarse route, needed when ``warm_start`` > 0)."""
-        ck, cfg = self.ckpt, self.config
+                gen: torch.Generator, route_raw: Optional[np.ndarray]) -> np.ndarray:
+        """``candidates`` raw trajectories (B, L, C), task frame; the warm-start share starts
+        from ``route_raw`` (the coarse route, needed when ``warm_start`` > 0)."""
+        ck, cfg, b = self.ckpt, self.config, self.config.candidates
         z_ref = start_reference_z(emap, self.geom, frame)
         if not math.isfinite(z_ref):
             raise ValueError("the terrain under the start is unknown")
@@ -463,7 +445,7 @@ class CQTDPlanner:
             pin[:, -1, [Channel.COS_PSI, Channel.SIN_PSI]] = True
         x = fixed.clone().requires_grad_(True)
         opt = torch.optim.Adam([x], lr=cfg.repair_step_m)
-        for iters in _round_sizes(cfg.repair_iters, cfg.repair_rounds):
+        for iters in _shares(cfg.repair_iters, cfg.repair_rounds):
             for _ in range(iters):
                 opt.zero_grad()
                 cost = trajectory_cost(x, field, frame, self.weights)
@@ -502,11 +484,11 @@ def _length(plan: Plan) -> float:
     return float(np.linalg.norm(np.diff(plan.robots_xy.mean(axis=1), axis=0), axis=1).sum())
 
 
-def _round_sizes(candidates: int, rounds: int) -> List[int]:
-    """``candidates`` split into at most ``rounds`` batches, as equal as can be, larger
-    first: (8, 2) -> [4, 4], (7, 2) -> [4, 3], (2, 4) -> [1, 1]."""
-    n = max(1, min(rounds, candidates))
-    return [candidates // n + (1 if i < candidates % n else 0) for i in range(n)]
+def _shares(total: int, rounds: int) -> List[int]:
+    """``total`` split into at most ``rounds`` shares, as equal as can be, larger first:
+    (40, 4) -> [10, 10, 10, 10], (7, 2) -> [4, 3], (2, 4) -> [1, 1]."""
+    n = max(1, min(rounds, total))
+    return [total // n + (1 if i < total % n else 0) for i in range(n)]
 
 
 def _rows(value: Inpainting, n: int) -> Inpainting:
