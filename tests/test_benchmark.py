@@ -251,7 +251,7 @@ def test_cli_benchmark_flags(tmp_path, capsys):
     assert len(rows) == 1 and rows[0]["executed"] == ""
 
 
-def test_cli_benchmark_planner_settings_and_seed_step(tmp_path):
+def test_cli_benchmark_planner_settings_and_seed_step(tmp_path, capsys):
     settings = tmp_path / "astar.json"
     settings.write_text('{"heuristic_weight": 2.0}')
     out = str(tmp_path / "cli")
@@ -266,6 +266,9 @@ def test_cli_benchmark_planner_settings_and_seed_step(tmp_path):
     assert all(r["feasible"] == "unknown" for r in rows if r["success"] == "0")  # no re-run
     with open(os.path.join(out, "summary.json")) as f:
         assert json.load(f)["settings"] == {"astar": {"heuristic_weight": 2.0}}
+    twice = ["--planner-settings", "astar=%s" % settings] * 2
+    assert main(["benchmark", "--maps", "1", "--out", out] + twice) == 2
+    assert "given twice" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -130,7 +130,7 @@ def test_repair_pushes_a_run_off_a_rock_and_makes_it_valid(tiny_model):
     c0 = float(trajectory_cost(torch.from_numpy(noisy[None]).float(), field, frame))
     c1 = float(trajectory_cost(torch.from_numpy(fixed).float(), field, frame))
     assert c1 < 0.2 * c0
-    # in rounds: the same steps, the batch handed out after each share of them
+    # in shares: the same steps, the batch handed out after each share of them
     rounds = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, repair_rounds=4))
     steps = list(rounds._repair(field, frame, noisy[None], False))
     assert len(steps) == 4

@@ -176,8 +176,9 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
                   execute_planners: Optional[Sequence[str]] = None,
                   seed_step: int = 1) -> BenchmarkResult:
     """Generate ``n_maps`` x ``tasks_per_map`` tasks on the map seeds ``first_seed``,
-    ``first_seed + seed_step``, ... and run every planner on each, interleaved. ``reference`` (an ``astar``) settles the feasibility of tasks no
-    planner solved, with ``feasibility_budget_s``. ``execute``: run every valid plan
+    ``first_seed + seed_step``, ... and run every planner on each, interleaved. ``reference``
+    (an ``astar``) settles the feasibility of tasks no planner solved, with
+    ``feasibility_budget_s``. ``execute``: run every valid plan
     closed-loop (``execution`` settings; the seed from ``execution_seed``), or only those of
     the planners named in ``execute_planners`` when given. ``workers`` > 1:
     a pool of processes, one map at a time each; planners must then be names or picklable

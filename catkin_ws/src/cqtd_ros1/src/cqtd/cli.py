@@ -151,6 +151,8 @@ def _planner_settings(items: List[str], names: List[str]) -> Dict[str, Dict[str,
         if name not in names:
             raise CliError("--planner-settings %s: %s is not among --planners (%s)"
                            % (item, name, ", ".join(names)))
+        if name in out:
+            raise CliError("--planner-settings: %s given twice" % name)
         try:
             with open(path) as f:
                 values = json.load(f)
