@@ -60,9 +60,10 @@ def cmd_plan(args) -> int:
     import numpy as np
 
     geom = _geometry(args)
-    settings = _planner_settings(["%s=%s" % (args.planner, args.planner_settings)],
-                                 [args.planner]) if args.planner_settings else {}
-    planner = make_planner(args.planner, geom, settings.get(args.planner))
+    settings = _read_settings(args.planner, args.planner_settings,
+                              "--planner-settings %s" % args.planner_settings) \
+        if args.planner_settings else None
+    planner = make_planner(args.planner, geom, settings)
     ts = load_tasks(args.tasks)
     if args.time_budget <= 0:
         raise CliError("--time-budget must be positive, got %g" % args.time_budget)
@@ -137,11 +138,25 @@ def _names(text: str) -> List[str]:
     return [n.strip() for n in text.split(",") if n.strip()]
 
 
-def _planner_settings(items: List[str], names: List[str]) -> Dict[str, Dict[str, Any]]:
-    """``--planner-settings NAME=FILE.json`` items -> {name: settings}, each checked against
-    the planner's config (no model loaded)."""
+def _read_settings(name: str, path: str, flag: str) -> Dict[str, Any]:
+    """The JSON object of planner settings in ``path``, checked against ``name``'s config (no
+    model loaded); a problem is a ``CliError`` starting with ``flag``."""
     from cqtd.planning.registry import check_settings
 
+    try:
+        with open(path) as f:
+            values = json.load(f)
+    except (OSError, ValueError) as err:
+        raise CliError("%s: cannot read %s (%s)" % (flag, path, err)) from None
+    try:
+        check_settings(name, values)
+    except ValueError as err:
+        raise CliError("%s: %s" % (flag, err)) from None
+    return values
+
+
+def _planner_settings(items: List[str], names: List[str]) -> Dict[str, Dict[str, Any]]:
+    """``--planner-settings NAME=FILE.json`` items -> {name: settings}."""
     out = {}  # type: Dict[str, Dict[str, Any]]
     for item in items:
         name, sep, path = item.partition("=")
@@ -153,17 +168,7 @@ def _planner_settings(items: List[str], names: List[str]) -> Dict[str, Dict[str,
                            % (item, name, ", ".join(names)))
         if name in out:
             raise CliError("--planner-settings: %s given twice" % name)
-        try:
-            with open(path) as f:
-                values = json.load(f)
-        except (OSError, ValueError) as err:
-            raise CliError("--planner-settings %s: cannot read %s (%s)" % (item, path, err)) \
-                from None
-        try:
-            check_settings(name, values)
-        except ValueError as err:
-            raise CliError("--planner-settings %s: %s" % (item, err)) from None
-        out[name] = values
+        out[name] = _read_settings(name, path, "--planner-settings %s" % item)
     return out
 
 
