@@ -131,6 +131,20 @@ def test_timestep_spacing():
         s.set_timesteps(101)
 
 
+def test_ddim_jump_is_the_deterministic_step_row_by_row():
+    """Per-row steps (distillation's): each row as ``step`` with eta 0 would take it."""
+    s = DiffusionSchedule(ScheduleConfig(num_inference_steps=4))  # 99, 74, 49, 24
+    gen = torch.Generator().manual_seed(2)
+    x, eps = torch.randn(3, 16, 8, generator=gen), torch.randn(3, 16, 8, generator=gen)
+    k, prev = torch.tensor([99, 49, 24]), torch.tensor([74, 24, -1])
+    out = s.ddim_jump(eps, k, x, prev)
+    for i in range(3):
+        one = s.step(eps[i:i + 1], int(k[i]), x[i:i + 1], eta=0.0).prev_sample
+        assert torch.allclose(out[i:i + 1], one, atol=1e-5)
+    assert s.abar_at(torch.tensor([-1, 0])).flatten().tolist() == pytest.approx(
+        [1.0, float(s.alphas_cumprod[0])])
+
+
 class OracleDenoiser(torch.nn.Module):
     """Knows S_0, so returns the exact eps of any S_k: the sampler must then give S_0 back."""
 

@@ -14,8 +14,8 @@ from cqtd.learning import train as train_module  # noqa: E402
 from cqtd.learning.checkpoint import (CheckpointError, load_checkpoint,  # noqa: E402
                                       read_config)
 from cqtd.learning.model import ModelConfig  # noqa: E402
-from cqtd.learning.schedule import (Inpainting, conditional_sample,  # noqa: E402
-                                    start_goal_pins)
+from cqtd.learning.schedule import (Inpainting, ScheduleConfig,  # noqa: E402
+                                    conditional_sample, start_goal_pins)
 from cqtd.learning.train import TrainConfig, TrainError, train  # noqa: E402
 
 L, W = 16, 16
@@ -229,6 +229,95 @@ def test_cli_init_from_takes_the_checkpoints_architecture(trained, tmp_path, mon
     assert train_module.main(["--data", str(tmp_path), "--out", str(tmp_path / "r2"),
                               "--init-from", str(tmp_path / "nothing")]) == 2
     assert "init-from:" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- distillation
+
+
+def draw(ckpt, steps, cond, seed=0):
+    """Samples of a checkpoint's model with ``steps`` DDIM steps, the planner's pins."""
+    b = cond["height"].shape[0]
+    mask = train_module.pin_mask(cond["goal"], (b, L, 8), TINY.channel_names)
+    return conditional_sample(ckpt.model, cond, (b, L, 8), ckpt.schedule, steps=steps,
+                              generator=torch.Generator().manual_seed(seed),
+                              inpaint=Inpainting(mask, cond["traj"]))
+
+
+def test_pin_mask_marks_what_the_planner_pins():
+    goal = torch.tensor([[1.0, 2.0, 0.3, 1.0], [1.0, 2.0, 0.0, 0.0]])
+    mask = train_module.pin_mask(goal, (2, L, 8), TINY.channel_names)
+    assert mask[:, 0].all() and not mask[:, 1:-1].any()       # the start: pose and headings
+    assert mask[:, -1, :2].all() and not mask[:, -1, 4:].any()  # the goal's position
+    assert mask[0, -1, 2:4].all() and not mask[1, -1, 2:4].any()  # its yaw where it has one
+
+
+def test_distillation_teaches_the_teachers_two_steps_in_one(trained, tmp_path):
+    """A 5-step student of the 10-step teacher: where its one step lands comes closer to
+    where the teacher's two land (the validation loss, fixed seed, falls from the teacher's
+    own), and the student's checkpoint samples with 5 steps."""
+    result, _ = trained
+    student_cfg = config(steps=150, batch_size=16, lr=1e-4, val_every=1, val_batches=2,
+                         distill_to=5, schedule=ScheduleConfig(num_inference_steps=5))
+    out = str(tmp_path / "student")
+    res = train(student_cfg.model_copy(update={"steps": 1, "lr": 1e-12}), straight_lines(256),
+                straight_lines(32, seed=1), str(tmp_path / "still"), progress=False,
+                init_from=result.checkpoint_dir)
+    own = res.val_losses[0][1]  # the teacher itself taking one step for two
+    res = train(student_cfg.model_copy(update={"val_every": 50}), straight_lines(256),
+                straight_lines(32, seed=1), out, progress=False,
+                init_from=result.checkpoint_dir)
+    assert [s for s, _ in res.val_losses] == [50, 100, 150]
+    assert res.val_losses[-1][1] < 0.8 * own, (res.val_losses, own)
+    student = load_checkpoint(res.checkpoint_dir)
+    assert student.schedule.config.num_inference_steps == 5
+    assert student.config.training["distill_to"] == 5
+    assert "progressive distillation of the initial model's 10-step" in student.card
+    cond = {k: torch.from_numpy(v) for k, v in student.normalizer.normalize_samples(
+        straight_lines(4, seed=7)).items()}
+    assert torch.isfinite(draw(student, None, cond)).all()
+    # a resume finds its teacher again and goes on
+    more = train(student_cfg.model_copy(update={"steps": 160, "val_every": 50}),
+                 straight_lines(256), None, out, progress=False)
+    assert more.start_step == 150 and more.step == 160
+
+
+def test_distillation_settings_that_cannot_work_are_clear_errors(trained, tmp_path):
+    result, _ = trained
+    data = straight_lines(16)
+
+    def run(name, init_from=result.checkpoint_dir, **kw):
+        train(config(steps=2, batch_size=8, **kw), data, None, str(tmp_path / name),
+              progress=False, init_from=init_from)
+    with pytest.raises(TrainError, match="needs init_from"):
+        run("a", init_from=None, distill_to=5, schedule=ScheduleConfig(num_inference_steps=5))
+    with pytest.raises(TrainError, match="num_inference_steps is 10, must be 5"):
+        run("b", distill_to=5)
+    with pytest.raises(TrainError, match="the teacher's 120 steps exceed K = 100"):
+        run("c", distill_to=60, schedule=ScheduleConfig(num_inference_steps=60))
+    with pytest.raises(TrainError, match="2 steps at least"):
+        run("d", distill_to=1, schedule=ScheduleConfig(num_inference_steps=1))
+    leading = ScheduleConfig(timestep_spacing="leading")  # 90, 80, ..., 0 vs 80, 60, ..., 0
+    teacher = train(config(steps=2, batch_size=8, schedule=leading), data, None,
+                    str(tmp_path / "leading"), progress=False)
+    with pytest.raises(TrainError, match="not every other one of the teacher's"):
+        run("e", init_from=teacher.checkpoint_dir, distill_to=5,
+            schedule=leading.model_copy(update={"num_inference_steps": 5}))
+
+
+def test_cli_distill_to(trained, tmp_path, monkeypatch, capsys):
+    result, _ = trained
+    splits = {"train": straight_lines(32), "validation": straight_lines(8, seed=1)}
+    monkeypatch.setattr(train_module, "_load_split", lambda d, split: splits[split])
+    out = str(tmp_path / "run")
+    args = ["--data", str(tmp_path), "--out", out, "--steps", "3", "--batch", "8",
+            "--no-progress", "--init-from", result.checkpoint_dir, "--distill-to", "5"]
+    assert train_module.main(args) == 0
+    ckpt = load_checkpoint(os.path.join(out, "model"))
+    assert ckpt.config.schedule.num_inference_steps == 5
+    assert ckpt.config.training["distill_to"] == 5
+    assert train_module.main(["--data", str(tmp_path), "--out", str(tmp_path / "r2"),
+                              "--distill-to", "5"]) == 2
+    assert "--distill-to needs --init-from" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- loading errors

@@ -136,6 +136,24 @@ class DiffusionSchedule:
             prev = prev + sigma * z
         return StepOutput(prev_sample=prev, pred_original_sample=x0)
 
+    # ------------------------------------------------------------------ per-row steps
+    def abar_at(self, k: torch.Tensor) -> torch.Tensor:
+        """abar_k per row of a (B,) int64 tensor of steps (-1: 1, S_0 itself): (B, 1, 1)."""
+        table = torch.cat((self.alphas_cumprod, torch.ones(1, dtype=self.alphas_cumprod.dtype)))
+        return table.to(k.device)[k].reshape(-1, 1, 1)  # index -1 is the appended 1
+
+    def ddim_jump(self, eps: torch.Tensor, k: torch.Tensor, x_k: torch.Tensor,
+                  k_prev: torch.Tensor) -> torch.Tensor:
+        """Deterministic DDIM (``step`` with eta 0, the S_0 estimate clipped the same way)
+        from step k to step k_prev, each a (B,) int64 tensor, one pair per row (-1: S_0)."""
+        a, a_prev = self.abar_at(k).to(x_k.dtype), self.abar_at(k_prev).to(x_k.dtype)
+        x0 = (x_k - (1.0 - a).sqrt() * eps) / a.sqrt()
+        if self.config.clip_sample:
+            r = self.config.clip_range
+            x0 = x0.clamp(-r, r)
+            eps = (x_k - a.sqrt() * x0) / (1.0 - a).sqrt()
+        return a_prev.sqrt() * x0 + (1.0 - a_prev).sqrt() * eps
+
 
 # ----------------------------------------------------------------------------- inpainting
 

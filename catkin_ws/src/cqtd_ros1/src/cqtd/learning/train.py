@@ -25,8 +25,14 @@ the run's.
 Several dataset folders train together (``--data`` repeated, one height window), and
 ``TrainConfig.mirror`` adds every training sample's mirror image (``trajectory.mirror_samples``).
 
+``distill_to`` (``--distill-to N``, with ``init_from``) trains the other way round: the
+init-from model is the frozen teacher and the run's model learns to do in one DDIM step what
+the teacher's sampler does in two (progressive distillation, Salimans & Ho 2022:
+``distillation_loss``), so that it samples with N steps where the teacher took 2N; repeated,
+8 -> 4 -> 2.
+
 CLI: ``python -m cqtd.learning.train --data DIR [--data DIR ...] --out DIR [--steps N]
-[--batch B] [--resume] [--init-from CHECKPOINT_DIR]``.
+[--batch B] [--resume] [--init-from CHECKPOINT_DIR] [--distill-to N]``.
 """
 
 import argparse
@@ -88,6 +94,11 @@ class TrainConfig(StrictModel):
     mirror: bool = Field(False, description="also train on every training sample mirrored "
                                             "(x -> -x, the robots' roles swapped; "
                                             "trajectory.mirror_samples)")
+    distill_to: int = Field(0, ge=0, le=500,
+                            description="0: train on Eq. 1; N >= 2: progressive distillation "
+                                        "-- the init-from model's 2N-step DDIM sampler "
+                                        "taught to an N-step one (init_from required; the "
+                                        "schedule's num_inference_steps must be N)")
 
 
 @dataclass
@@ -143,6 +154,61 @@ def diffusion_loss(model, schedule: DiffusionSchedule, batch: Dict[str, torch.Te
     return F.mse_loss(eps, noise)
 
 
+def pin_mask(goal: torch.Tensor, shape, channel_names: Sequence[str]) -> torch.Tensor:
+    """(B, L, C) bool: the entries the planner pins by inpainting -- every channel of the
+    first state (payload pose and both headings), the last state's x, y and, where the goal
+    has a yaw (``goal[:, 3]``), its cos_psi, sin_psi."""
+    b, horizon, c = shape
+    index = {name: i for i, name in enumerate(channel_names)}
+    mask = torch.zeros((b, horizon, c), dtype=torch.bool, device=goal.device)
+    mask[:, 0] = True
+    for name in ("x", "y"):
+        if name in index:
+            mask[:, -1, index[name]] = True
+    has_yaw = goal[:, 3] > 0.5
+    for name in ("cos_psi", "sin_psi"):
+        if name in index:
+            mask[:, -1, index[name]] = has_yaw
+    return mask
+
+
+def distillation_loss(model, teacher, schedule: DiffusionSchedule, teacher_steps: Sequence[int],
+                      batch: Dict[str, torch.Tensor], generator: torch.Generator,
+                      channel_names: Sequence[str]) -> torch.Tensor:
+    """Progressive distillation (Salimans & Ho 2022): one step of the student's sampler does
+    what two of the teacher's do.
+
+    teacher_steps: the teacher's DDIM steps (descending, 2N of them); the student's are every
+    other one. Per sample: a student step k drawn uniformly from all but the first,
+    S_k = q(S_k | S_0) with the pinned entries (``pin_mask``) set to S_0's, as the sampler's
+    inpainting sets them; the teacher's two deterministic DDIM steps k -> k' -> k'' (pinned after each); the student's
+    loss is the MSE between where its one step k -> k'' lands and the teacher's S_k'', over
+    the entries that are not pinned. The loss is taken on the state, not on eps, because the
+    sampler clips the S_0 estimate (``ScheduleConfig.clip_sample``): at high noise most
+    entries are clipped, and an eps target would ask for what the sampler never uses. The
+    first step (k = K-1, abar ~ 1e-7) is left out: there the estimate is clipped nearly
+    everywhere and the few entries that are not move by 1 / sqrt(abar) ~ 2000 per unit of
+    eps, gradients that swamp every other step's (measured: with it the loss rises).
+    """
+    x0 = batch["traj"]
+    steps = torch.tensor(list(teacher_steps) + [-1], dtype=torch.long)
+    j = torch.randint(1, len(teacher_steps) // 2, (x0.shape[0],), generator=generator)
+    noise = torch.randn(x0.shape, generator=generator)
+    k, k_mid, k_end = (steps[2 * j + d].to(x0.device) for d in range(3))
+    mask = pin_mask(batch["goal"], x0.shape, channel_names)
+    x_k = torch.where(mask, x0, schedule.add_noise(x0, noise.to(x0.device), k))
+    with torch.no_grad():
+        code = teacher.encode(batch["height"], batch["start"], batch["goal"])
+        x_mid = torch.where(mask, x0, schedule.ddim_jump(teacher.denoise(x_k, k, code), k,
+                                                         x_k, k_mid))
+        x_end = torch.where(mask, x0, schedule.ddim_jump(teacher.denoise(x_mid, k_mid, code),
+                                                         k_mid, x_mid, k_end))
+    eps = model(x_k, k, batch["height"], batch["start"], batch["goal"])
+    one = schedule.ddim_jump(eps, k, x_k, k_end)  # the student's step, clipped as sampled
+    free = ~mask  # the pinned entries are overwritten by inpainting anyway
+    return F.mse_loss(one[free], x_end[free])
+
+
 @torch.no_grad()
 def _ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
     for e, p in zip(ema.parameters(), model.parameters()):
@@ -153,14 +219,19 @@ def _ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> N
 
 @torch.no_grad()
 def validation_loss(model, schedule: DiffusionSchedule, data: Dict[str, torch.Tensor],
-                    batch_size: int, batches: int, seed: int, device) -> float:
-    """Mean Eq.-1 loss over the first ``batches`` batches, with fixed k and noise (seeded)."""
+                    batch_size: int, batches: int, seed: int, device,
+                    loss: Optional[Callable] = None) -> float:
+    """Mean loss over the first ``batches`` batches, with fixed k and noise (seeded): Eq. 1,
+    or ``loss(model, batch, generator)`` (the run's own, e.g. the distillation loss)."""
+    if loss is None:
+        def loss(m, batch, generator):
+            return diffusion_loss(m, schedule, batch, generator)
     gen = torch.Generator().manual_seed(seed)
     n = len(data["traj"])
     total, count = 0.0, 0
     for start in range(0, min(n, batches * batch_size), batch_size):
         batch = {k: v[start:start + batch_size].to(device) for k, v in data.items()}
-        total += float(diffusion_loss(model, schedule, batch, gen)) * len(batch["traj"])
+        total += float(loss(model, batch, gen)) * len(batch["traj"])
         count += len(batch["traj"])
     return total / count
 
@@ -206,6 +277,9 @@ def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainRe
         % (result.step, result.start_step, config.batch_size, world),
         "- initial weights: %s" % ("the EMA model of `%s` (its normaliser kept)"
                                    % result.init_from if result.init_from else "random"),
+        "- objective: %s" % ("progressive distillation of the initial model's %d-step DDIM "
+                             "sampler into %d steps" % (2 * config.distill_to, config.distill_to)
+                             if config.distill_to else "Eq. 1 (noise prediction)"),
         "- Adam lr %g, weight decay %g, grad clip %g, EMA decay %g, seed %d"
         % (config.lr, config.weight_decay, config.grad_clip, config.ema_decay, config.seed),
         "- device: %s; this run: %.0f s wall, %.2f steps/s" % (result.device, wall_s,
@@ -277,15 +351,51 @@ def _initial(folder: str, config: TrainConfig) -> Checkpoint:
     for name, theirs, ours in (("model", ckpt.config.model, config.model),
                                ("schedule", ckpt.config.schedule, config.schedule),
                                ("condition", ckpt.config.condition, config.condition)):
-        if theirs != ours:
-            t, o = theirs.model_dump(), ours.model_dump()
-            diff = sorted(k for k in o if t.get(k) != o[k])
+        t, o = theirs.model_dump(), ours.model_dump()
+        if name == "schedule":  # how many steps sampling takes is not part of the model
+            t.pop("num_inference_steps")
+            o.pop("num_inference_steps")
+        diff = sorted(k for k in o if t.get(k) != o[k])
+        if diff:
             raise TrainError("init-from %s: its %s config differs from this run's in %s"
                              % (folder, name, ", ".join(diff)))
     if ckpt.normalizer.mode != config.normalizer_mode:
         raise TrainError("init-from %s: its normaliser is %s, this run's normalizer_mode %s"
                          % (folder, ckpt.normalizer.mode, config.normalizer_mode))
     return ckpt
+
+
+def _loss(config: TrainConfig, schedule: DiffusionSchedule, initial: Optional[Checkpoint],
+          device) -> Callable:
+    """The run's loss(model, batch, generator): Eq. 1, or with ``distill_to`` the
+    distillation loss against the init-from model (frozen)."""
+    if not config.distill_to:
+        return lambda m, batch, generator: diffusion_loss(m, schedule, batch, generator)
+    n = config.distill_to
+    if n < 2:
+        raise TrainError("distill_to %d: a distilled sampler takes 2 steps at least (its "
+                         "first step is not distilled)" % n)
+    if initial is None:
+        raise TrainError("distill_to %d needs init_from: the model whose sampler is distilled"
+                         % n)
+    if config.schedule.num_inference_steps != n:
+        raise TrainError("distill_to %d: the schedule's num_inference_steps is %d, must be %d "
+                         "(the steps the distilled model samples with)"
+                         % (n, config.schedule.num_inference_steps, n))
+    if 2 * n > config.schedule.num_train_steps:
+        raise TrainError("distill_to %d: the teacher's %d steps exceed K = %d"
+                         % (n, 2 * n, config.schedule.num_train_steps))
+    teacher_steps = DiffusionSchedule(config.schedule.model_copy(
+        update={"num_inference_steps": 2 * n})).timesteps
+    if teacher_steps[::2] != schedule.timesteps:
+        raise TrainError("distill_to %d: the student's steps %s are not every other one of the "
+                         "teacher's %s (timestep_spacing %s)" % (
+                             n, schedule.timesteps, teacher_steps,
+                             config.schedule.timestep_spacing))
+    teacher = copy.deepcopy(initial.model).to(device).eval().requires_grad_(False)
+    names = config.model.channel_names
+    return lambda m, batch, generator: distillation_loss(m, teacher, schedule, teacher_steps,
+                                                         batch, generator, names)
 
 
 def _train(config, train_samples, val_samples, out_dir, resume, progress, device, world, rank,
@@ -317,12 +427,12 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
                              "out dir, or start afresh without resume" % state_path)
         normalizer = Normalizer.from_dict(json.loads(state["normalizer"]))
         init_from = state.get("init_from", "")
-    initial = _initial(init_from, config) if init_from and state is None else None
-    if initial is not None:
-        normalizer = initial.normalizer
-    elif state is None:
-        normalizer = Normalizer.fit(train_samples, config.model.channel_names,
-                                    config.normalizer_mode)
+    # the init-from model starts a fresh run; a distillation run needs it as its teacher too
+    initial = _initial(init_from, config) if init_from and (state is None or config.distill_to) \
+        else None
+    if state is None:
+        normalizer = initial.normalizer if initial is not None else Normalizer.fit(
+            train_samples, config.model.channel_names, config.normalizer_mode)
 
     torch.manual_seed(config.seed)
     model = TrajectoryDenoiser(config.model)
@@ -334,9 +444,10 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
     schedule = DiffusionSchedule(config.schedule)
     gen = torch.Generator().manual_seed(config.seed * 1000 + rank)  # k and noise, per rank
     losses, val_losses, start_step = [], [], 0  # type: List[float], List[Tuple[int, float]], int
-    if initial is not None:
+    if initial is not None and state is None:
         model.load_state_dict(initial.model.state_dict())
         ema.load_state_dict(initial.model.state_dict())
+    loss_fn = _loss(config, schedule, initial, device)
     if state is not None:
         model.load_state_dict(state["model"])
         ema.load_state_dict(state["ema"])
@@ -405,7 +516,7 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
             epoch_order, epoch_of_order = list(sampler), epoch
         idx = torch.tensor(epoch_order[pos * config.batch_size:(pos + 1) * config.batch_size])
         batch = {k: v[idx].to(device, non_blocking=True) for k, v in data.items()}
-        loss = diffusion_loss(net, schedule, batch, gen)
+        loss = loss_fn(net, batch, gen)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if config.grad_clip > 0:
@@ -423,7 +534,7 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
         done = step + 1
         if val_data is not None and (done % config.val_every == 0 or done == config.steps):
             v = validation_loss(ema, schedule, val_data, config.batch_size, config.val_batches,
-                                config.seed + 7919, device)
+                                config.seed + 7919, device, loss=loss_fn)
             val_losses.append((done, v))
             if rank == 0:
                 with open(log_path, "a") as f:
@@ -570,7 +681,7 @@ def _load_splits(data_dirs: Sequence[str], split: str) -> Dict[str, np.ndarray]:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """``--data DIR [--data DIR ...] --out DIR [--steps N] [--batch B] [--resume]
-    [--config JSON] [--device D] [--init-from CHECKPOINT_DIR]``."""
+    [--config JSON] [--device D] [--init-from CHECKPOINT_DIR] [--distill-to N]``."""
     p = argparse.ArgumentParser(prog="cqtd-train", description="Train the CQTD diffusion model.")
     p.add_argument("--data", required=True, action="append",
                    help="dataset folder (shards, train and val splits); repeat it to train on "
@@ -584,6 +695,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--init-from", metavar="CHECKPOINT_DIR",
                    help="start from this model folder's weights and normaliser (e.g. "
                         "models/cqtd); its model and schedule are the defaults")
+    p.add_argument("--distill-to", type=int, metavar="N",
+                   help="progressive distillation: teach the --init-from model's 2N-step "
+                        "sampler to an N-step one (the run's model samples with N steps)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     try:
@@ -609,6 +723,12 @@ def main(argv: Optional[List[str]] = None) -> int:
             base.setdefault("schedule", json.loads(initial.schedule.model_dump_json()))
             if "normalizer_mode" in initial.training:
                 base.setdefault("normalizer_mode", initial.training["normalizer_mode"])
+        if args.distill_to is not None:
+            if not args.init_from:
+                raise TrainError("--distill-to needs --init-from: the model to distil")
+            base["distill_to"] = args.distill_to
+            base["schedule"] = dict(base.get("schedule", {}),
+                                    num_inference_steps=args.distill_to)
         model = dict(base.get("model", {}))
         traj_shape, map_shape = np.shape(train_samples["traj"]), np.shape(train_samples["height"])
         model.setdefault("horizon", int(traj_shape[1]))

@@ -89,7 +89,9 @@ class CQTDConfig(StrictModel):
 
     model_dir: Optional[str] = Field(None, description="checkpoint folder; None = the default")
     candidates: int = Field(8, ge=1, le=1024, description="trajectories sampled per window")
-    inference_steps: int = Field(8, ge=1, le=1000, description="DDIM steps")
+    inference_steps: Optional[int] = Field(None, ge=1, le=1000,
+                                           description="DDIM steps; None: the model's own "
+                                                       "(its schedule's num_inference_steps)")
     guidance_steps: int = Field(3, ge=0, le=1000, description="last steps with cost guidance")
     guidance_scale: float = Field(1.0, ge=0.0, description="normalised units per unit "
                                                            "gradient, per guided move")
