@@ -249,6 +249,19 @@ def test_one_condition_serves_the_whole_batch():
     assert torch.allclose(draw(one), draw(cond), atol=1e-5)
 
 
+def test_a_batch_1_code_is_broadcast_by_the_denoiser():
+    """Step embedding and FiLM computed once for the batch: the same noise estimate as the
+    code repeated, with one k or one per row."""
+    model = tiny_model(0)
+    cond = condition(1)
+    x = torch.randn(3, 16, 8, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        code = model.encode(cond["height"], cond["start"], cond["goal"])
+        full = model.denoise(x, 50, code.expand(3, -1))
+        assert torch.allclose(model.denoise(x, 50, code), full, atol=1e-6)
+        assert torch.allclose(model.denoise(x, torch.full((3,), 50), code), full, atol=1e-6)
+
+
 def test_stochastic_sampling_is_seeded():
     a, _, _ = golden_sample(eta=1.0)
     b, _, _ = golden_sample(eta=1.0)

@@ -289,14 +289,19 @@ class TrajectoryDenoiser(nn.Module):
                          dim=-1)
 
     def denoise(self, x: torch.Tensor, k, cond_code: torch.Tensor) -> torch.Tensor:
-        """Noise estimate for S_k: x (B, L, C), k (B,) or int, code (B, D) -> (B, L, C)."""
+        """Noise estimate for S_k: x (B, L, C), k (B,) or int, code (B, D) -> (B, L, C).
+
+        A code of batch 1 with one k for all serves the whole batch: the step embedding and
+        every FiLM scale and bias are computed once and broadcast (the sampler's case)."""
         expected = (self.config.horizon, self.config.channels)
         if tuple(x.shape[1:]) != expected:
             raise ValueError("trajectory shape %s, the model expects (B, %d, %d)"
                              % (tuple(x.shape), *expected))
         k = torch.as_tensor(k, device=x.device)
         if k.ndim == 0:
-            k = k.expand(x.shape[0])
+            k = k.expand(cond_code.shape[0])
+        elif cond_code.shape[0] == 1 and k.shape[0] > 1:
+            cond_code = cond_code.expand(k.shape[0], -1)
         code = torch.cat((self.step_encoder(k), cond_code), dim=-1)
         return self.unet(x.transpose(1, 2), code).transpose(1, 2)
 

@@ -251,9 +251,8 @@ def conditional_sample(model, cond: dict, shape, schedule: DiffusionSchedule,
     """
     param = next(model.parameters())
     schedule.set_timesteps(schedule.config.num_inference_steps if steps is None else steps)
-    code = model.encode(cond["height"], cond["start"], cond["goal"])  # c, once
-    if code.shape[0] == 1 and shape[0] > 1:  # one condition for the whole batch
-        code = code.expand(shape[0], -1)
+    code = model.encode(cond["height"], cond["start"], cond["goal"])  # c, once (batch 1:
+    # one condition for the whole batch, broadcast by the denoiser)
     # p(S_K) = N(0, I)
     x = torch.randn(tuple(shape), generator=generator, device=param.device, dtype=param.dtype)
     timesteps = list(schedule.timesteps)
