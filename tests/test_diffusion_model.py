@@ -131,6 +131,21 @@ def test_timestep_spacing():
         s.set_timesteps(101)
 
 
+def test_explicit_timesteps_serve_their_own_step_count():
+    s = DiffusionSchedule(ScheduleConfig(num_inference_steps=4, timesteps=[87, 61, 37, 11]))
+    assert s.timesteps == [87, 61, 37, 11] and s.previous_timestep(11) == -1
+    s.set_timesteps(8)  # another count: the spacing rule
+    assert s.timesteps == [99, 87, 74, 61, 49, 37, 24, 11]
+    s.set_timesteps(4)
+    assert s.timesteps == [87, 61, 37, 11]
+    for bad, match in (([87, 61, 37], "3 steps, num_inference_steps is 4"),
+                       ([87, 61, 61, 11], "descend strictly"),
+                       ([100, 61, 37, 11], "within 0..K-1 = 99"),
+                       ([87, 61, 37, -1], "within")):
+        with pytest.raises(ValueError, match=match):
+            ScheduleConfig(num_inference_steps=4, timesteps=bad)
+
+
 def test_ddim_jump_is_the_deterministic_step_row_by_row():
     """Per-row steps (distillation's): each row as ``step`` with eta 0 would take it."""
     s = DiffusionSchedule(ScheduleConfig(num_inference_steps=4))  # 99, 74, 49, 24

@@ -18,11 +18,11 @@ sigma_k^2) / abar_prev); eta = 0 is deterministic DDIM, eta = 1 with all K steps
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Literal, Optional, Sequence
+from typing import Callable, List, Literal, Optional, Sequence
 
 import numpy as np
 import torch
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from cqtd.config import StrictModel
 
@@ -42,6 +42,23 @@ class ScheduleConfig(StrictModel):
     eta: float = Field(0.0, ge=0.0, le=1.0, description="DDIM noise (0 deterministic, 1 DDPM)")
     timestep_spacing: Literal["trailing", "leading"] = Field(
         "trailing", description="trailing starts sampling at k = K-1 (Lin et al. 2024)")
+    timesteps: Optional[List[int]] = Field(
+        None, description="the sampler's steps k, descending, for num_inference_steps (as "
+                          "many as it says); None, or another step count asked for: spaced "
+                          "by timestep_spacing")
+
+    @model_validator(mode="after")
+    def _timesteps_fit(self) -> "ScheduleConfig":
+        t = self.timesteps
+        if t is not None:
+            if len(t) != self.num_inference_steps:
+                raise ValueError("timesteps %s: %d steps, num_inference_steps is %d"
+                                 % (t, len(t), self.num_inference_steps))
+            if any(a <= b for a, b in zip(t, t[1:])) or not all(
+                    0 <= k < self.num_train_steps for k in t):
+                raise ValueError("timesteps %s must descend strictly within 0..K-1 = %d"
+                                 % (t, self.num_train_steps - 1))
+        return self
 
 
 def make_betas(config: ScheduleConfig) -> torch.Tensor:
@@ -88,6 +105,9 @@ class DiffusionSchedule:
         n, k = num_inference_steps, self.num_train_steps
         if not 1 <= n <= k:
             raise ValueError("num_inference_steps %d must be in 1..K = %d" % (n, k))
+        if self.config.timesteps is not None and n == len(self.config.timesteps):
+            self.timesteps = list(self.config.timesteps)
+            return
         if self.config.timestep_spacing == "trailing":
             steps = np.round(np.arange(k, 0, -k / n)).astype(np.int64) - 1
         else:

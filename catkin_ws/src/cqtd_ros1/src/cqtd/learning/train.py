@@ -352,9 +352,10 @@ def _initial(folder: str, config: TrainConfig) -> Checkpoint:
                                ("schedule", ckpt.config.schedule, config.schedule),
                                ("condition", ckpt.config.condition, config.condition)):
         t, o = theirs.model_dump(), ours.model_dump()
-        if name == "schedule":  # how many steps sampling takes is not part of the model
-            t.pop("num_inference_steps")
-            o.pop("num_inference_steps")
+        if name == "schedule":  # the steps sampling takes are not part of the model
+            for key in ("num_inference_steps", "timesteps"):
+                t.pop(key, None)
+                o.pop(key, None)
         diff = sorted(k for k in o if t.get(k) != o[k])
         if diff:
             raise TrainError("init-from %s: its %s config differs from this run's in %s"
