@@ -181,14 +181,14 @@ def distillation_loss(model, teacher, schedule: DiffusionSchedule, teacher_steps
     teacher_steps: the teacher's DDIM steps (descending, 2N of them); the student's are every
     other one. Per sample: a student step k drawn uniformly from all but the first,
     S_k = q(S_k | S_0) with the pinned entries (``pin_mask``) set to S_0's, as the sampler's
-    inpainting sets them; the teacher's two deterministic DDIM steps k -> k' -> k'' (pinned after each); the student's
-    loss is the MSE between where its one step k -> k'' lands and the teacher's S_k'', over
-    the entries that are not pinned. The loss is taken on the state, not on eps, because the
-    sampler clips the S_0 estimate (``ScheduleConfig.clip_sample``): at high noise most
-    entries are clipped, and an eps target would ask for what the sampler never uses. The
-    first step (k = K-1, abar ~ 1e-7) is left out: there the estimate is clipped nearly
-    everywhere and the few entries that are not move by 1 / sqrt(abar) ~ 2000 per unit of
-    eps, gradients that swamp every other step's (measured: with it the loss rises).
+    inpainting sets them; the teacher's two deterministic DDIM steps k -> k' -> k'' (pinned after each); the
+    student's loss is the MSE between where its one step k -> k'' lands and the teacher's S_k'',
+    over the entries that are not pinned. The loss is taken on the state, not on eps, because
+    the sampler clips the S_0 estimate (``ScheduleConfig.clip_sample``): at high noise most
+    entries are clipped, and an eps target would ask for what the sampler never uses. The first
+    step (k = K-1, abar ~ 1e-7) is left out: there the estimate is clipped nearly everywhere and
+    the few entries that are not move by 1 / sqrt(abar) ~ 2000 per unit of eps, gradients that
+    swamp every other step's (measured: with it the loss rises).
     """
     x0 = batch["traj"]
     steps = torch.tensor(list(teacher_steps) + [-1], dtype=torch.long)
@@ -698,7 +698,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "models/cqtd); its model and schedule are the defaults")
     p.add_argument("--distill-to", type=int, metavar="N",
                    help="progressive distillation: teach the --init-from model's 2N-step "
-                        "sampler to an N-step one (the run's model samples with N steps)")
+                        "sampler to an N-step one (the run's model samples with N steps; "
+                        "both spaced by the schedule's timestep_spacing)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     try:
@@ -728,8 +729,9 @@ def main(argv: Optional[List[str]] = None) -> int:
             if not args.init_from:
                 raise TrainError("--distill-to needs --init-from: the model to distil")
             base["distill_to"] = args.distill_to
+            # the student's N steps and the teacher's 2N follow timestep_spacing
             base["schedule"] = dict(base.get("schedule", {}),
-                                    num_inference_steps=args.distill_to)
+                                    num_inference_steps=args.distill_to, timesteps=None)
         model = dict(base.get("model", {}))
         traj_shape, map_shape = np.shape(train_samples["traj"]), np.shape(train_samples["height"])
         model.setdefault("horizon", int(traj_shape[1]))
