@@ -183,12 +183,14 @@ def distillation_loss(model, teacher, schedule: DiffusionSchedule, teacher_steps
     S_k = q(S_k | S_0) with the pinned entries (``pin_mask``) set to S_0's, as the sampler's
     inpainting sets them; the teacher's two deterministic DDIM steps k -> k' -> k'' (pinned
     after each); the student's loss is the MSE between where its one step k -> k'' lands and
-    the teacher's S_k'', over the entries that are not pinned. The loss is taken on the state, not on eps, because
-    the sampler clips the S_0 estimate (``ScheduleConfig.clip_sample``): at high noise most
-    entries are clipped, and an eps target would ask for what the sampler never uses. The first
-    step (k = K-1, abar ~ 1e-7) is left out: there the estimate is clipped nearly everywhere and
-    the few entries that are not move by 1 / sqrt(abar) ~ 2000 per unit of eps, gradients that
-    swamp every other step's (measured: with it the loss rises).
+    the teacher's S_k'', over the entries that are not pinned.
+
+    The loss is taken on the state, not on eps, because the sampler clips the S_0 estimate
+    (``ScheduleConfig.clip_sample``): at high noise most entries are clipped, and an eps
+    target would ask for what the sampler never uses. The first step (k = K-1, abar ~ 1e-7)
+    is left out: there the estimate is clipped nearly everywhere and the few entries that are
+    not move by 1 / sqrt(abar) ~ 2000 per unit of eps, gradients that swamp every other
+    step's (measured: with it the loss rises).
     """
     x0 = batch["traj"]
     steps = torch.tensor(list(teacher_steps) + [-1], dtype=torch.long)
