@@ -318,6 +318,17 @@ def test_cli_distill_to(trained, tmp_path, monkeypatch, capsys):
     assert train_module.main(["--data", str(tmp_path), "--out", str(tmp_path / "r2"),
                               "--distill-to", "5"]) == 2
     assert "--distill-to needs --init-from" in capsys.readouterr().err
+    # a teacher whose sampler lists its own steps: the student's follow the spacing rule
+    listed = str(tmp_path / "listed")
+    shutil.copytree(result.checkpoint_dir, listed)
+    edit_config(listed, lambda c: c["schedule"].update(num_inference_steps=2, timesteps=[60, 20]))
+    out3 = str(tmp_path / "r3")
+    assert train_module.main(["--data", str(tmp_path), "--out", out3, "--steps", "2", "--batch",
+                              "8", "--no-progress", "--init-from", listed,
+                              "--distill-to", "5"]) == 0
+    student = load_checkpoint(os.path.join(out3, "model"))
+    assert student.config.schedule.timesteps is None
+    assert student.schedule.timesteps == [99, 79, 59, 39, 19]
 
 
 # ----------------------------------------------------------------------------- loading errors
