@@ -57,7 +57,7 @@ from cqtd.learning.checkpoint import (Checkpoint, CheckpointConfig, CheckpointEr
                                       save_checkpoint)
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser, parameter_counts
 from cqtd.learning.normalizer import Normalizer
-from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig
+from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig, start_goal_pins
 from cqtd.learning.trajectory import mirror_samples
 
 STATE_FILE, LOG_FILE, MODEL_DIR = "train_state.pt", "train_log.jsonl", "model"
@@ -158,18 +158,11 @@ def pin_mask(goal: torch.Tensor, shape, channel_names: Sequence[str]) -> torch.T
     """(B, L, C) bool: the entries the planner pins by inpainting -- every channel of the
     first state (payload pose and both headings), the last state's x, y and, where the goal
     has a yaw (``goal[:, 3]``), its cos_psi, sin_psi."""
-    b, horizon, c = shape
-    index = {name: i for i, name in enumerate(channel_names)}
-    mask = torch.zeros((b, horizon, c), dtype=torch.bool, device=goal.device)
-    mask[:, 0] = True
-    for name in ("x", "y"):
-        if name in index:
-            mask[:, -1, index[name]] = True
-    has_yaw = goal[:, 3] > 0.5
-    for name in ("cos_psi", "sin_psi"):
-        if name in index:
-            mask[:, -1, index[name]] = has_yaw
-    return mask
+    b, horizon, _ = shape
+    mask, _ = start_goal_pins(np.zeros((b, 3)), goal.detach().cpu().numpy(), horizon,
+                              channel_names)  # the goal's pins, as the planner sets them
+    mask[:, 0] = True  # the start: the planner pins the headings too
+    return torch.from_numpy(mask).to(goal.device)
 
 
 def distillation_loss(model, teacher, schedule: DiffusionSchedule, teacher_steps: Sequence[int],
