@@ -122,6 +122,34 @@ def test_cells_in_rectangles_match_brute_force():
     assert not leaves.any()
 
 
+def test_cells_in_rectangles_on_axis_and_diagonal_headings():
+    """Headings where the stencil's primary axis switches (0, 45, 90 deg, ...), rectangles
+    centred on cell centres and on cell corners (centres on the boundary), one long and thin
+    (the payload's shape) and one asymmetric about its reference point."""
+    ny, nx = 60, 60
+    ids = np.arange(ny * nx, dtype=np.float32).reshape(ny, nx)
+    emap = ElevationMap(ids, 0.05, (0.0, 0.0))
+    for yaw in np.arange(-4, 5) * (math.pi / 4):
+        for cx, cy in ((1.5, 1.5), (1.475, 1.525)):
+            for lo, hi, half_w in ((-0.7, 0.7, 0.15), (-0.12, 1.32, 0.15), (-0.325, 0.325, 0.15)):
+                heights, _, inside, leaves = emap.cells_in_rectangles(
+                    [cx], [cy], [yaw], lo, hi, half_w)
+                found = [int(v) for v in heights[0][inside[0]]]
+                assert len(found) == len(set(found))
+                surely_in = brute_force_inside(emap, cx, cy, yaw, lo, hi, half_w, 1e-7)
+                maybe_in = brute_force_inside(emap, cx, cy, yaw, lo, hi, half_w, -1e-7)
+                assert surely_in <= set(found) <= maybe_in, (yaw, cx, lo)
+                assert not leaves[0]
+
+
+def test_cells_in_rectangles_non_finite_rectangles_hold_no_cells_and_leave():
+    emap = build_map((2.0, 2.0), 0.05)
+    _, _, inside, leaves = emap.cells_in_rectangles(
+        [math.nan, 1.0, 1.0], [1.0, 1.0, 1.0], [0.0, math.nan, 0.0], -0.3, 0.3, 0.15)
+    assert inside.sum(axis=1).tolist()[:2] == [0, 0] and inside[2].sum() > 0
+    assert leaves.tolist() == [True, True, False]
+
+
 def test_cells_in_rectangles_leaves_map_flag():
     emap = build_map((2.0, 2.0), 0.1)            # extent [-0.05, 1.95]^2
     cx = np.array([1.0, 1.0, 0.2, 1.0, 1.75])

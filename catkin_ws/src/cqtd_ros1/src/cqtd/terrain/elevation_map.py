@@ -124,18 +124,8 @@ class ElevationMap:
         lo = np.broadcast_to(np.asarray(x_lo, dtype=np.float64), cx.shape)
         hi = np.broadcast_to(np.asarray(x_hi, dtype=np.float64), cx.shape)
         res = self.resolution
-        # Candidate stencil: every cell whose centre can be inside, around the rectangle's middle.
-        mid = 0.5 * (lo + hi)
-        radius = float(np.max(np.hypot(0.5 * (hi - lo), half_width))) if cx.size else 0.0
-        r = int(np.ceil(radius / res)) + 1
-        off = np.arange(-r, r + 1)
-        ox, oy = np.meshgrid(off, off)
-        ox = ox.reshape(-1)
-        oy = oy.reshape(-1)
         c, s = np.cos(yaw), np.sin(yaw)
-        fx, fy = self.cell_index(cx + c * mid, cy + s * mid)
-        ix = np.rint(fx).astype(np.int64)[:, None] + ox[None, :]
-        iy = np.rint(fy).astype(np.int64)[:, None] + oy[None, :]
+        ix, iy = self._rectangle_stencils(cx, cy, c, s, lo, hi, half_width)
         px = self.origin[0] + ix * res - cx[:, None]
         py = self.origin[1] + iy * res - cy[:, None]
         lx = c[:, None] * px + s[:, None] * py
@@ -154,6 +144,44 @@ class ElevationMap:
         ky = cy[:, None] + s[:, None] * kxl + c[:, None] * kyl
         leaves = ~self.contains(kx, ky).all(axis=1)
         return heights, lx, inside, leaves
+
+    def _rectangle_stencils(self, cx, cy, c, s, lo, hi, half_width: float
+                            ) -> Tuple[np.ndarray, np.ndarray]:
+        """Candidate cells (ix, iy) [N, K] that hold every cell centre inside each rectangle.
+
+        Per rectangle, the map axis nearer its long axis is the primary one (u, the other v):
+        the candidates are the lines of cells across u that the rectangle spans and, on each,
+        the run of cells across the rectangle's width band (at most 2 * half_width / |cos|
+        long, |cos| >= 1/sqrt 2 by the axis choice). A few times fewer cells than a square
+        around the rectangle, and the same K for all N (the largest needed) to stay vectorised.
+        A non-finite rectangle gets any cells (the callers' inside test rejects them all).
+        """
+        res = self.resolution
+        tol = 1e-6   # cells: include centres on the boundary, where the caller's eps admits them
+        finite = np.isfinite(cx) & np.isfinite(cy) & np.isfinite(c) & np.isfinite(lo) \
+            & np.isfinite(hi)
+        c = np.where(finite, c, 1.0)
+        s = np.where(finite, s, 0.0)
+        mid = np.where(finite, 0.5 * (lo + hi), 0.0)
+        half_len = np.where(finite, 0.5 * (hi - lo), 0.0) / res
+        half_w = half_width / res
+        fx, fy = self.cell_index(np.where(finite, cx, 0.0) + c * mid,
+                                 np.where(finite, cy, 0.0) + s * mid)
+        along_x = np.abs(c) >= np.abs(s)
+        fu, fv = np.where(along_x, fx, fy), np.where(along_x, fy, fx)
+        cu, cv = np.where(along_x, c, s), np.where(along_x, s, c)
+        reach_u = half_len * np.abs(cu) + half_w * np.abs(cv)   # half the span along u, cells
+        band = half_w / np.abs(cu)                              # half the band across v, cells
+        n_u = int(np.floor(2.0 * reach_u.max() + 2 * tol)) + 2 if c.size else 1
+        n_v = int(np.floor(2.0 * band.max() + 2 * tol)) + 2 if c.size else 1
+        iu = np.ceil(fu - reach_u - tol)[:, None] + np.arange(n_u)[None, :]          # [N, U]
+        v_lo = fv[:, None] + (iu - fu[:, None]) * (cv / cu)[:, None] - band[:, None]
+        iv = np.ceil(v_lo - tol)[:, :, None] + np.arange(n_v)[None, None, :]       # [N, U, V]
+        iu = np.broadcast_to(iu[:, :, None], iv.shape)
+        ax = along_x[:, None, None]
+        ix = np.where(ax, iu, iv).reshape(len(c), n_u * n_v).astype(np.int64)
+        iy = np.where(ax, iv, iu).reshape(len(c), n_u * n_v).astype(np.int64)
+        return ix, iy
 
     # ------------------------------------------------------------ conversions
     def resampled(self, resolution: float, origin: Sequence[float],
