@@ -102,6 +102,8 @@ class CostField:
         self.height = self._tensor(self._height)
         self.payload_height = self._tensor(self._payload)
         self.robot_clearance = self._tensor(self._clear)
+        #: the three, stacked as channels (robot clearance, height, payload height)
+        self.stacked = torch.cat((self.robot_clearance, self.height, self.payload_height), dim=1)
         self._shape = self._height.shape  # padded (ny + 2, nx + 2)
         #: robot clearance (m) on the map's own cells, numpy [ny, nx]
         self.clearance_m = self._clear[1:-1, 1:-1]
@@ -121,50 +123,60 @@ class CostField:
         return out.reshape(x.shape)
 
 
-def _to_map(frame: LocalFrame, x: torch.Tensor, y: torch.Tensor):
+def _grid_affine(field: CostField, frame: LocalFrame) -> np.ndarray:
+    """(3, 2): task-frame (x, y, 1) -> ``grid_sample`` coordinates on the padded fields."""
+    ny, nx = field._shape
     c, s = math.cos(frame.origin[2]), math.sin(frame.origin[2])
-    return frame.origin[0] + c * x - s * y, frame.origin[1] + s * x + c * y
+    to_map = np.array([[c, -s, frame.origin[0]], [s, c, frame.origin[1]], [0.0, 0.0, 1.0]])
+    res = field.resolution
+    to_grid = np.array([  # map (x, y, 1) -> grid (col, row) in [-1, 1]; +1 cell: the padding
+        [2.0 / (res * (nx - 1)), 0.0, 2.0 * (1.0 - field.origin[0] / res) / (nx - 1) - 1.0],
+        [0.0, 2.0 / (res * (ny - 1)), 2.0 * (1.0 - field.origin[1] / res) / (ny - 1) - 1.0]])
+    return (to_grid @ to_map).T
 
 
 def trajectory_cost(traj: torch.Tensor, field: CostField, frame: LocalFrame,
                     weights: CostWeights = CostWeights()) -> torch.Tensor:
-    """Cost (B,) of raw trajectories (B, L, C) in ``frame`` (0 = no rule near breaking)."""
+    """Cost (B,) of raw trajectories (B, L, C) in ``frame`` (0 = no rule near breaking).
+
+    Every field is sampled in one ``grid_sample`` call over all the points (the robots' axis
+    points, their centres, the payload's axis points): the repair calls this tens of times
+    per task on a few candidates, where the count of tensor operations is the cost.
+    """
     geom = field.geom
     d = float(geom.mount_distance)
-    norm = torch.sqrt(traj[..., Channel.COS_PSI] ** 2 + traj[..., Channel.SIN_PSI] ** 2) + 1e-6
-    cp, sp = traj[..., Channel.COS_PSI] / norm, traj[..., Channel.SIN_PSI] / norm
-    cx, cy = traj[..., Channel.X], traj[..., Channel.Y]
-    # robots (planar Eq. 2) and their map-frame points
-    robots = [(cx - 0.5 * d * cp, cy - 0.5 * d * sp), (cx + 0.5 * d * cp, cy + 0.5 * d * sp)]
-    heading_ch = ((Channel.COS_H1, Channel.SIN_H1), (Channel.COS_H2, Channel.SIN_H2))
-    cost = traj.new_zeros(traj.shape[0])
-    z = []
-    for i, ((rx, ry), (ch, sh)) in enumerate(zip(robots, heading_ch)):
-        hn = torch.sqrt(traj[..., ch] ** 2 + traj[..., sh] ** 2) + 1e-6
-        hc, hs = traj[..., ch] / hn, traj[..., sh] / hn
-        half = 0.5 * float(geom.footprint_length[i])
-        pts = [(rx + u * half * hc, ry + u * half * hs) for u in _ROBOT_U]
-        px = torch.stack([p[0] for p in pts], dim=-1)
-        py = torch.stack([p[1] for p in pts], dim=-1)
-        mx, my = _to_map(frame, px, py)
-        clear = field.sample(field.robot_clearance, mx, my)
-        cost = cost + weights.robot * (F.relu(weights.robot_margin_m - clear) ** 2).sum((1, 2))
-        zx, zy = _to_map(frame, rx, ry)
-        z.append(field.sample(field.height, zx, zy) + float(geom.mount_height[i]))
-    za, zb = z
+    b, n = traj.shape[0], traj.shape[1]
+    # unit vectors of the payload axis and the two headings: (B, L, 3, 2)
+    pairs = traj[..., Channel.COS_PSI:Channel.SIN_H2 + 1].reshape(b, n, 3, 2)
+    unit = pairs / (torch.sqrt((pairs ** 2).sum(-1, keepdim=True)) + 1e-6)
+    axis, heading = unit[:, :, 0], unit[:, :, 1:]
+    centre = traj[..., Channel.X:Channel.Y + 1]
+    side = traj.new_tensor([-0.5 * d, 0.5 * d])[:, None]
+    robots = centre[:, :, None] + side * axis[:, :, None]                    # (B, L, 2, 2)
+    half = traj.new_tensor([0.5 * float(v) for v in geom.footprint_length])
+    u = traj.new_tensor(_ROBOT_U)
+    feet = robots[:, :, :, None] + (half[:, None] * u)[..., None] * heading[:, :, :, None]
+    t = traj.new_tensor(_PAYLOAD_T)
+    along = robots[:, :, None, 0] + t[:, None] * (robots[:, :, 1] - robots[:, :, 0])[:, :, None]
+    n_feet = 2 * len(_ROBOT_U)
+    pts = torch.cat((feet.reshape(b, n, n_feet, 2), robots, along), dim=2)    # (B, L, P, 2)
+    aff = torch.from_numpy(_grid_affine(field, frame)).to(traj.dtype)
+    grid = pts @ aff[:2] + aff[2]
+    out = F.grid_sample(field.stacked.to(traj.dtype), grid.reshape(1, 1, -1, 2), mode="bilinear",
+                        padding_mode="border", align_corners=True).reshape(3, b, n, -1)
+    clear = out[0, :, :, :n_feet]
+    cost = weights.robot * (F.relu(weights.robot_margin_m - clear) ** 2).sum((1, 2))
+    z = out[1, :, :, n_feet:n_feet + 2] + traj.new_tensor([float(v) for v in geom.mount_height])
+    za, zb = z[..., 0], z[..., 1]
+    terrain = out[2, :, :, n_feet + 2:]
     # payload bottom along its axis
-    t = torch.tensor(_PAYLOAD_T, dtype=traj.dtype, device=traj.device)
-    (ax, ay), (bx, by) = robots
-    px = ax[..., None] + t * (bx - ax)[..., None]
-    py = ay[..., None] + t * (by - ay)[..., None]
-    mx, my = _to_map(frame, px, py)
-    terrain = field.sample(field.payload_height, mx, my)
     bottom = za[..., None] + t * (zb - za)[..., None]
     gap = bottom - terrain - float(geom.clearance)
     cost = cost + weights.payload * (F.relu(weights.payload_margin_m - gap) ** 2).sum((1, 2))
     pitch = torch.abs(zb - za) - d * math.sin(float(geom.max_pitch))
     cost = cost + weights.pitch * (F.relu(pitch + weights.pitch_margin_m) ** 2).sum(1)
     # payload turn per segment: the angle between consecutive (cos, sin) psi vectors
+    cp, sp = axis[..., 0], axis[..., 1]
     cross = cp[:, :-1] * sp[:, 1:] - sp[:, :-1] * cp[:, 1:]
     dot = cp[:, :-1] * cp[:, 1:] + sp[:, :-1] * sp[:, 1:]
     turn = torch.atan2(cross, dot)
