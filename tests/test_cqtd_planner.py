@@ -104,6 +104,26 @@ def test_cost_field_blocks_unknown_and_off_map_cells():
     assert float(field.sample(field.robot_clearance, x, y)[2]) < 0.05  # off the map blocks
 
 
+def test_cost_is_the_same_in_any_task_frame():
+    """One trajectory, expressed in a turned and shifted task frame or in the map frame,
+    costs the same (float64): the frame's transform and the fields' grid agree."""
+    emap = rock_map()
+    field = CostField(emap, GEOM)
+    rng = np.random.default_rng(3)
+    turned = local_frame((2.6, 3.1, 0.7), (5.0, 5.0, 0.0))
+    identity = local_frame((0.0, 0.0, 0.0), (1.0, 0.0, 0.0))
+    local = np.zeros((4, 16, len(CHANNEL_NAMES)))
+    local[..., 0] = np.linspace(0.0, 2.5, 16) + rng.normal(0.0, 0.2, (4, 16))
+    local[..., 1] = rng.normal(0.0, 0.4, (4, 16))
+    for pair, angle in ((2, 0.3), (4, 1.2), (6, -0.4)):
+        a = angle + rng.normal(0.0, 0.5, (4, 16))
+        local[..., pair], local[..., pair + 1] = np.cos(a), np.sin(a)
+    in_turned = trajectory_cost(torch.from_numpy(local), field, turned)
+    in_map = trajectory_cost(torch.from_numpy(turned.to_map(local)), field, identity)
+    assert float(in_map.max()) > 1.0   # some of them run over the rock
+    np.testing.assert_allclose(in_turned.numpy(), in_map.numpy(), rtol=1e-9)
+
+
 def rock_map():
     """A 0.8 m high rock of radius 0.6 m at (4, 4)."""
     def terrain(x, y):
