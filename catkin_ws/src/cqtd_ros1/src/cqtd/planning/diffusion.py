@@ -394,9 +394,13 @@ class CQTDPlanner:
         return Inpainting(torch.from_numpy(mask), torch.from_numpy(np.asarray(norm, np.float32)))
 
     def _decode(self, emap: ElevationMap, frame: LocalFrame, raw: np.ndarray) -> List[Plan]:
+        """The finite ones of raw trajectories (B, L, C), task frame, as timed plans (the
+        closed chain solved for all B at once)."""
+        b, n = raw.shape[:2]
+        xy_all, yaw_all = channels_to_states(frame.to_map(raw).reshape(b * n, -1), self.geom,
+                                             emap)
         plans = []
-        for traj in raw:
-            xy, yaw = channels_to_states(frame.to_map(traj), self.geom, emap)
+        for xy, yaw in zip(xy_all.reshape(b, n, 2, 2), yaw_all.reshape(b, n, 2)):
             if not (np.isfinite(xy).all() and np.isfinite(yaw).all()):
                 continue
             plans.append(Plan(parametrise(xy, yaw, self.geom.velocity_limits), xy, yaw))
