@@ -33,19 +33,38 @@ def _mission(tmp_path, task, *launch_args, timeout=120.0):
         return json.load(f), out
 
 
+def _stretch(rep, out):
+    """What the graph was doing when the payload was stretched most (the failure message)."""
+    from cqtd_ros1.trial_analysis import worst_stretch
+
+    bag = os.path.join(out, "demo_trial.bag")
+    worst = worst_stretch(bag) if os.path.isfile(bag) else None
+    return "report %s; worst stretch %s" % (
+        {k: v for k, v in rep.items() if k != "driven_xy"}, worst)
+
+
 def test_transport_reaches_the_goal_in_sim(tmp_path):
     task = Task((2.0, 4.0, math.pi / 2), (6.0, 4.0, float("nan")),
                 default_start_headings(math.pi / 2))
     rep, out = _mission(tmp_path, task)
     assert rep["success"], rep["message"]
     assert rep["path_length_m"] > 3.5
-    assert rep["max_mount_error_true_m"] <= 0.05      # SPEC 6 execution limit (ground truth)
+    # SPEC 6 execution limit (ground truth); the message is only built when it fails
+    assert rep["max_mount_error_true_m"] <= 0.05, _stretch(rep, out)
     assert rep["driven_points"] > 100
     # The trial is logged: a closed bag and its metadata beside it.
     assert os.path.getsize(os.path.join(out, "demo_trial.bag")) > 10000
     with open(os.path.join(out, "demo_trial.json")) as f:
         meta = json.load(f)
     assert "go1_a.yaml" in meta["calibration"] and meta["revision"]
+    # The trial's analysis finds the worst stretch the mission saw (the bag also holds the
+    # seconds after the result), with the graph's state at that moment.
+    from cqtd_ros1.trial_analysis import worst_stretch
+
+    worst = worst_stretch(os.path.join(out, "demo_trial.bag"))
+    assert worst["source"] == "true"
+    assert abs(worst["error"]) >= rep["max_mount_error_true_m"] - 1e-6
+    assert worst["go1_a"]["mux"] in ("auto", "stop") and worst["progress"] is not None
 
 
 def test_one_robot_silent_stops_both_within_0_3_s(tmp_path):
@@ -62,4 +81,4 @@ def test_one_robot_silent_stops_both_within_0_3_s(tmp_path):
     first = reactions[0]
     assert "go1_a" in first["reason"], first
     assert first["both_zero_after_s"] <= 0.3, first
-    assert rep["max_mount_error_true_m"] <= 0.05
+    assert rep["max_mount_error_true_m"] <= 0.05, _stretch(rep, out)

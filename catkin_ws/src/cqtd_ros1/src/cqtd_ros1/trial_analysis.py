@@ -7,6 +7,10 @@
   times (what the recorder saw, i.e. including transport).
 * Stop reaction: for each transition of ``/team/safety`` into STOP, how long until BOTH robots'
   ``cmd_vel/mux`` were zero (the coupled stop of the rigid payload).
+* Worst stretch: when the payload's mount distance was furthest from D (the simulator's true
+  ``/sim/mount_distance`` where recorded, else the fused ``/team/state``) and what the graph
+  was doing then: the progress clock, the safety level, each robot's mux source, command,
+  tracking error and the longest gap in its command and pose streams around that moment.
 """
 
 import argparse
@@ -89,6 +93,75 @@ def stop_reactions(bag_path: str, robots=("go1_a", "go1_b"), eps: float = 1e-6
     return out
 
 
+def _last_before(items, t: float):
+    """The last (stamp, value) of a time-ordered list at or before t, or None."""
+    found = None
+    for stamp, value in items:
+        if stamp > t:
+            break
+        found = value
+    return found
+
+
+def _largest_gap(stamps: List[float], t: float, window: float) -> float:
+    """The longest interval (s) between messages within +-window of t (inf: none there)."""
+    near = [s for s in stamps if abs(s - t) <= window]
+    if len(near) < 2:
+        return float("inf")
+    return float(np.max(np.diff(near)))
+
+
+def worst_stretch(bag_path: str, robots=("go1_a", "go1_b"), mount_distance: float = 1.2,
+                  window: float = 1.0) -> Optional[Dict[str, object]]:
+    """The moment the mount distance was furthest from ``mount_distance`` (m) and the graph's
+    state then (None when the bag holds neither distance topic).
+
+    Keys: ``t`` (s after the bag's first message), ``error`` (m, signed), ``source`` ("true" or
+    "fused"); ``progress`` (t_ref, rate, active), ``safety`` (level, reasons) and, per robot,
+    ``mux`` (the active source), ``cmd`` (the mux output's vx, vy, wz), ``tracking_error``
+    (m) and ``gaps`` (the longest gap, s, in its ``cmd_vel/mux``, ``odometry/filtered`` and
+    ``ground_truth`` within +-``window`` s: a stalled loop shows here).
+    """
+    import rosbag
+
+    with rosbag.Bag(bag_path) as bag:
+        t0 = bag.get_start_time()
+
+        def read(topic, value):
+            return [(t.to_sec(), value(m)) for _, m, t in bag.read_messages(topics=[topic])]
+
+        series = read("/sim/mount_distance", lambda m: m.data - mount_distance)
+        source = "true"
+        if not series:
+            series = read("/team/state", lambda m: m.mount_distance_error)
+            source = "fused"
+        series = [(t, e) for t, e in series if np.isfinite(e)]
+        if not series:
+            return None
+        t_worst, err = max(series, key=lambda te: abs(te[1]))
+        progress = read("/team/progress", lambda m: (round(m.t_ref, 3), round(m.rate, 3),
+                                                     m.active))
+        safety = read("/team/safety", lambda m: (int(m.level), list(m.reasons)))
+        out = {"t": t_worst - t0, "error": err, "source": source,
+               "progress": _last_before(progress, t_worst),
+               "safety": _last_before(safety, t_worst)}  # type: Dict[str, object]
+        for r in robots:
+            ns = "/" + r
+            cmds = read(ns + "/cmd_vel/mux", lambda m: (round(m.linear.x, 3),
+                                                        round(m.linear.y, 3),
+                                                        round(m.angular.z, 3)))
+            out[r] = {
+                "mux": _last_before(read(ns + "/mux/active", lambda m: m.data), t_worst),
+                "cmd": _last_before(cmds, t_worst),
+                "tracking_error": _last_before(read(ns + "/tracker/error", lambda m: m.data),
+                                               t_worst),
+                "gaps": {name: round(_largest_gap([t for t, _ in read(ns + "/" + name,
+                                                                        lambda m: None)],
+                                                  t_worst, window), 3)
+                         for name in ("cmd_vel/mux", "odometry/filtered", "ground_truth")}}
+    return out
+
+
 def write_markdown(path: str, bag_path: str, timings: List[TopicTiming]) -> None:
     lines = ["# Control-loop timing (sim)", "",
              "From `%s`, while a plan was executing; receive times in the trial bag." %
@@ -117,6 +190,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     for s in stop_reactions(args.bag):
         print("STOP at %.2f (%s): both robots at zero after %.3f s"
               % (s["t"], s["reason"], s["both_zero_after_s"]))
+    worst = worst_stretch(args.bag)
+    if worst is not None:
+        print("worst stretch (%s): %+.3f m at %.2f s; %s"
+              % (worst["source"], worst["error"], worst["t"],
+                 {k: v for k, v in worst.items() if k not in ("source", "error", "t")}))
     if args.out:
         write_markdown(args.out, args.bag, timings)
     return 0
