@@ -415,7 +415,8 @@ class CQTDPlanner:
         states all pass go to ``check_plan`` (every segment sampled), shortest first. Of the
         valid ones, the shortest that is also valid with footprints and payload widened by
         ``margin_m`` wins (room for tracking error when the plan is driven); without such a
-        one, the shortest valid.
+        one, the shortest valid. The widened check goes first: the widened footprints cover
+        the team's, so a plan valid with them is valid (one check instead of two).
         """
         if not plans:
             return None, 0, False
@@ -424,17 +425,20 @@ class CQTDPlanner:
         knots = evaluate_states(emap, self.geom, xy, yaw).violations.reshape(len(plans), -1)
         clean = [i for i in range(len(plans)) if not knots[i].any()]
         first_valid = None
-        tried_wide = 0
+        tried_wide = 0  # valid candidates checked with the margin, at most margin_checks
         for _, i in sorted((_length(plans[i]), i) for i in clean):
+            wide = self._wide is not None and tried_wide < self.config.margin_checks
+            if wide and check_plan(emap, self._wide, task, plans[i]).valid:
+                return plans[i], len(clean), True
+            if first_valid is not None and not wide:
+                break  # the shortest valid is known and no margin check is left
             if not check_plan(emap, self.geom, task, plans[i]).valid:
                 continue
             if first_valid is None:
                 first_valid = plans[i]
-            if self._wide is None or tried_wide >= self.config.margin_checks:
+            if not wide:
                 break
             tried_wide += 1
-            if check_plan(emap, self._wide, task, plans[i]).valid:
-                return plans[i], len(clean), True
         return first_valid, len(clean), self._wide is None and first_valid is not None
 
     def _repair(self, field, frame, raw: np.ndarray, has_yaw: bool) -> Iterator[np.ndarray]:
