@@ -22,6 +22,7 @@ bilinearly (``torch.nn.functional.grid_sample``) in the map frame.
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import torch
@@ -112,27 +113,34 @@ class CostField:
     def _tensor(a: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))[None, None]
 
+    def grid_affine(self, frame: Optional[LocalFrame] = None) -> np.ndarray:
+        """(3, 2) ``A``: points p (..., 2) in ``frame`` (None: the map frame) -> the
+        ``grid_sample`` coordinates ``p @ A[:2] + A[2]`` (column, row in [-1, 1], align_corners)
+        on the padded fields."""
+        ny, nx = self._shape
+        to_map = np.eye(3)
+        if frame is not None:
+            c, s = math.cos(frame.origin[2]), math.sin(frame.origin[2])
+            to_map = np.array([[c, -s, frame.origin[0]], [s, c, frame.origin[1]], [0, 0, 1.0]])
+        res = self.resolution
+        to_grid = np.array([  # map (x, y, 1) -> (column, row); +1 cell: the padding
+            [2.0 / (res * (nx - 1)), 0.0, 2.0 * (1.0 - self.origin[0] / res) / (nx - 1) - 1.0],
+            [0.0, 2.0 / (res * (ny - 1)), 2.0 * (1.0 - self.origin[1] / res) / (ny - 1) - 1.0]])
+        return (to_grid @ to_map).T
+
+    def sample_points(self, field: torch.Tensor, points: torch.Tensor,
+                      frame: Optional[LocalFrame] = None) -> torch.Tensor:
+        """Bilinear ``field`` ([1, K, ny+2, nx+2]: one of the fields, or ``stacked``) at
+        ``points`` (..., 2) in ``frame`` (None: the map frame) -> (K, ...)."""
+        aff = torch.from_numpy(self.grid_affine(frame)).to(points.dtype)
+        grid = points @ aff[:2] + aff[2]
+        out = F.grid_sample(field.to(points.dtype), grid.reshape(1, 1, -1, 2), mode="bilinear",
+                            padding_mode="border", align_corners=True)
+        return out.reshape((field.shape[1],) + tuple(points.shape[:-1]))
+
     def sample(self, field: torch.Tensor, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Bilinear ``field`` at map-frame points x, y (any equal shapes) -> that shape."""
-        ny, nx = self._shape
-        col = (x - float(self.origin[0])) / self.resolution + 1.0  # +1: the padding
-        row = (y - float(self.origin[1])) / self.resolution + 1.0
-        grid = torch.stack([2.0 * col / (nx - 1) - 1.0, 2.0 * row / (ny - 1) - 1.0], dim=-1)
-        out = F.grid_sample(field.to(x.dtype), grid.reshape(1, 1, -1, 2), mode="bilinear",
-                            padding_mode="border", align_corners=True)
-        return out.reshape(x.shape)
-
-
-def _grid_affine(field: CostField, frame: LocalFrame) -> np.ndarray:
-    """(3, 2): task-frame (x, y, 1) -> ``grid_sample`` coordinates on the padded fields."""
-    ny, nx = field._shape
-    c, s = math.cos(frame.origin[2]), math.sin(frame.origin[2])
-    to_map = np.array([[c, -s, frame.origin[0]], [s, c, frame.origin[1]], [0.0, 0.0, 1.0]])
-    res = field.resolution
-    to_grid = np.array([  # map (x, y, 1) -> grid (col, row) in [-1, 1]; +1 cell: the padding
-        [2.0 / (res * (nx - 1)), 0.0, 2.0 * (1.0 - field.origin[0] / res) / (nx - 1) - 1.0],
-        [0.0, 2.0 / (res * (ny - 1)), 2.0 * (1.0 - field.origin[1] / res) / (ny - 1) - 1.0]])
-    return (to_grid @ to_map).T
+        return self.sample_points(field, torch.stack([x, y], dim=-1))[0]
 
 
 def trajectory_cost(traj: torch.Tensor, field: CostField, frame: LocalFrame,
@@ -160,10 +168,7 @@ def trajectory_cost(traj: torch.Tensor, field: CostField, frame: LocalFrame,
     along = robots[:, :, None, 0] + t[:, None] * (robots[:, :, 1] - robots[:, :, 0])[:, :, None]
     n_feet = 2 * len(_ROBOT_U)
     pts = torch.cat((feet.reshape(b, n, n_feet, 2), robots, along), dim=2)    # (B, L, P, 2)
-    aff = torch.from_numpy(_grid_affine(field, frame)).to(traj.dtype)
-    grid = pts @ aff[:2] + aff[2]
-    out = F.grid_sample(field.stacked.to(traj.dtype), grid.reshape(1, 1, -1, 2), mode="bilinear",
-                        padding_mode="border", align_corners=True).reshape(3, b, n, -1)
+    out = field.sample_points(field.stacked, pts, frame)                       # (3, B, L, P)
     clear = out[0, :, :, :n_feet]
     cost = weights.robot * (F.relu(weights.robot_margin_m - clear) ** 2).sum((1, 2))
     z = out[1, :, :, n_feet:n_feet + 2] + traj.new_tensor([float(v) for v in geom.mount_height])
