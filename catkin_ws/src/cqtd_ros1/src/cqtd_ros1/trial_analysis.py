@@ -94,7 +94,7 @@ def stop_reactions(bag_path: str, robots=("go1_a", "go1_b"), eps: float = 1e-6
 
 
 def _last_before(items, t: float):
-    """The last (stamp, value) of a time-ordered list at or before t, or None."""
+    """The value of the last (stamp, value) at or before t in a time-ordered list, or None."""
     found = None
     for stamp, value in items:
         if stamp > t:
@@ -111,10 +111,12 @@ def _largest_gap(stamps: List[float], t: float, window: float) -> float:
     return float(np.max(np.diff(near)))
 
 
-def worst_stretch(bag_path: str, robots=("go1_a", "go1_b"), mount_distance: float = 1.2,
-                  window: float = 1.0) -> Optional[Dict[str, object]]:
-    """The moment the mount distance was furthest from ``mount_distance`` (m) and the graph's
-    state then (None when the bag holds neither distance topic).
+def worst_stretch(bag_path: str, robots=("go1_a", "go1_b"),
+                  mount_distance: Optional[float] = None, window: float = 1.0
+                  ) -> Optional[Dict[str, object]]:
+    """The moment the mount distance was furthest from ``mount_distance`` (m; None: the
+    shipped calibration's D) and the graph's state then (None when the bag holds neither
+    distance topic).
 
     Keys: ``t`` (s after the bag's first message), ``error`` (m, signed), ``source`` ("true" or
     "fused"); ``progress`` (t_ref, rate, active), ``safety`` (level, reasons) and, per robot,
@@ -124,6 +126,10 @@ def worst_stretch(bag_path: str, robots=("go1_a", "go1_b"), mount_distance: floa
     """
     import rosbag
 
+    if mount_distance is None:
+        from cqtd.calibration import default_geometry
+
+        mount_distance = default_geometry().mount_distance
     with rosbag.Bag(bag_path) as bag:
         t0 = bag.get_start_time()
 
