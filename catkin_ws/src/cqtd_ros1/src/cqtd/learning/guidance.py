@@ -163,17 +163,18 @@ def trajectory_cost(traj: torch.Tensor, field: CostField, frame: LocalFrame,
     robots = centre[:, :, None] + side * axis[:, :, None]                    # (B, L, 2, 2)
     half = traj.new_tensor([0.5 * float(v) for v in geom.footprint_length])
     u = traj.new_tensor(_ROBOT_U)
-    feet = robots[:, :, :, None] + (half[:, None] * u)[..., None] * heading[:, :, :, None]
+    # points on each robot's long axis (B, L, 2, U, 2), then on the payload's (B, L, T, 2)
+    body = robots[:, :, :, None] + (half[:, None] * u)[..., None] * heading[:, :, :, None]
     t = traj.new_tensor(_PAYLOAD_T)
     along = robots[:, :, None, 0] + t[:, None] * (robots[:, :, 1] - robots[:, :, 0])[:, :, None]
-    n_feet = 2 * len(_ROBOT_U)
-    pts = torch.cat((feet.reshape(b, n, n_feet, 2), robots, along), dim=2)    # (B, L, P, 2)
+    n_body = 2 * len(_ROBOT_U)
+    pts = torch.cat((body.reshape(b, n, n_body, 2), robots, along), dim=2)    # (B, L, P, 2)
     out = field.sample_points(field.stacked, pts, frame)                       # (3, B, L, P)
-    clear = out[0, :, :, :n_feet]
+    clear = out[0, :, :, :n_body]
     cost = weights.robot * (F.relu(weights.robot_margin_m - clear) ** 2).sum((1, 2))
-    z = out[1, :, :, n_feet:n_feet + 2] + traj.new_tensor([float(v) for v in geom.mount_height])
+    z = out[1, :, :, n_body:n_body + 2] + traj.new_tensor([float(v) for v in geom.mount_height])
     za, zb = z[..., 0], z[..., 1]
-    terrain = out[2, :, :, n_feet + 2:]
+    terrain = out[2, :, :, n_body + 2:]
     # payload bottom along its axis
     bottom = za[..., None] + t * (zb - za)[..., None]
     gap = bottom - terrain - float(geom.clearance)
