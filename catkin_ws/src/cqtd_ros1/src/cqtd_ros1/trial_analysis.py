@@ -161,9 +161,8 @@ def worst_stretch(bag_path: str, robots=("go1_a", "go1_b"),
                 "cmd": _last_before(cmds, t_worst),
                 "tracking_error": _last_before(read(ns + "/tracker/error", lambda m: m.data),
                                                t_worst),
-                "gaps": {name: round(_largest_gap([t for t, _ in read(ns + "/" + name,
-                                                                        lambda m: None)],
-                                                  t_worst, window), 3)
+                "gaps": {name: round(_largest_gap(_times(bag, ns + "/" + name), t_worst,
+                                                  window), 3)
                          for name in ("cmd_vel/mux", "odometry/filtered", "ground_truth")}}
     return out
 
