@@ -266,6 +266,32 @@ def test_sampling_is_seeded_per_task(tiny_model):
         np.testing.assert_array_equal(ra.plan.robots_xy, rb.plan.robots_xy)
 
 
+@pytest.mark.parametrize("onednn", [False, True])
+def test_the_convolution_kernels_change_only_rounding_and_torch_keeps_its_setting(
+        tiny_model, onednn):
+    emap = build_map((8.0, 8.0), 0.1, (0.05, 0.05))
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    field = CostField(emap, GEOM)
+    frame = local_frame(np.array(task.start[:3]), task.goal)
+    headings = np.array(task.start_headings)
+
+    def draw(use):
+        planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, onednn=use))
+        return planner._sample(emap, field, frame, headings, True,
+                               torch.Generator().manual_seed(3), None)
+
+    before = torch.backends.mkldnn.enabled
+    try:
+        torch.backends.mkldnn.enabled = not onednn  # the opposite of the planner's choice
+        theirs = draw(not onednn)
+        ours = draw(onednn)
+        assert torch.backends.mkldnn.enabled == (not onednn)
+    finally:
+        torch.backends.mkldnn.enabled = before
+    assert np.isfinite(ours).all()
+    np.testing.assert_allclose(ours, theirs, atol=1e-4)
+
+
 # ----------------------------------------------------------------------------- receding horizon
 
 

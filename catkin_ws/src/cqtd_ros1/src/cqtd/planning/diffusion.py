@@ -50,6 +50,7 @@ spent"), and the fallback only runs with time left.
 repository by default, or ``$CQTD_MODELS_DIR/cqtd``, or ``CQTDConfig.model_dir``.
 """
 
+import contextlib
 import math
 import os
 import time
@@ -135,6 +136,9 @@ class CQTDConfig(StrictModel):
     max_legs: int = Field(20, ge=1, le=1000, description="receding-horizon legs at most")
     seed: int = Field(0, ge=0, description="seeds the sampler (per task: seed + task index)")
     torch_threads: int = Field(0, ge=0, le=256, description="0 = leave torch's setting")
+    onednn: bool = Field(False, description="oneDNN (mkldnn) convolutions while sampling; "
+                                            "off: PyTorch's native CPU kernels, faster for "
+                                            "this model's small 1-D convolutions")
 
     @field_validator("fallback_margins_m")
     @classmethod
@@ -340,18 +344,19 @@ class CQTDPlanner:
                           ck.normalizer.traj.scale, dtype=torch.float32))
         n_warm = int(round(cfg.warm_start * b))
         parts = []
-        if b - n_warm:
-            parts.append(conditional_sample(
-                ck.model, cond, (b - n_warm, self.horizon, self.channels),
-                ck.schedule, inpaint=_rows(inpaint, b - n_warm), **kwargs))
-        if n_warm:
-            x_init = torch.from_numpy(np.asarray(ck.normalizer.normalize_traj(route_raw),
-                                                 dtype=np.float32))
-            parts.append(conditional_sample(
-                ck.model, cond, (n_warm, self.horizon, self.channels),
-                ck.schedule, inpaint=_rows(inpaint, n_warm),
-                x_init=x_init[None].expand(n_warm, -1, -1),
-                init_step=cfg.warm_start_step, **kwargs))
+        with _onednn(cfg.onednn):
+            if b - n_warm:
+                parts.append(conditional_sample(
+                    ck.model, cond, (b - n_warm, self.horizon, self.channels),
+                    ck.schedule, inpaint=_rows(inpaint, b - n_warm), **kwargs))
+            if n_warm:
+                x_init = torch.from_numpy(np.asarray(ck.normalizer.normalize_traj(route_raw),
+                                                     dtype=np.float32))
+                parts.append(conditional_sample(
+                    ck.model, cond, (n_warm, self.horizon, self.channels),
+                    ck.schedule, inpaint=_rows(inpaint, n_warm),
+                    x_init=x_init[None].expand(n_warm, -1, -1),
+                    init_step=cfg.warm_start_step, **kwargs))
         x = torch.cat(parts)
         return np.asarray(unnorm(x).double().numpy())
 
@@ -487,6 +492,21 @@ class CQTDPlanner:
                 break
         out.append((goal, bool(task.goal_has_yaw)))
         return out
+
+
+@contextlib.contextmanager
+def _onednn(enabled: bool) -> Iterator[None]:
+    """oneDNN (mkldnn) CPU kernels on or off inside the block, torch's setting restored after.
+
+    For this model's convolutions (batch 8, 8 to 256 channels, 16 to 64 steps) PyTorch's
+    native kernels beat oneDNN's on one CPU thread (the denoiser ~15 % faster, measured).
+    """
+    before = torch.backends.mkldnn.enabled
+    torch.backends.mkldnn.enabled = enabled
+    try:
+        yield
+    finally:
+        torch.backends.mkldnn.enabled = before
 
 
 def _length(plan: Plan) -> float:
