@@ -13,7 +13,7 @@ from cqtd.calibration import default_geometry
 from cqtd.checking.checker import check_plan
 from cqtd.learning.checkpoint import (CheckpointConfig, CheckpointError, ConditionConfig,
                                       load_checkpoint, save_checkpoint)
-from cqtd.learning.guidance import CostField, trajectory_cost
+from cqtd.learning.guidance import CostField, CostWeights, trajectory_cost
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser
 from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import ScheduleConfig
@@ -89,6 +89,29 @@ def test_costs_are_zero_in_the_open_and_high_through_a_wall():
     wall_cost = trajectory_cost(x, CostField(wall_map(), GEOM), frame)
     assert float(open_cost) == pytest.approx(0.0, abs=1e-6)
     assert float(wall_cost) > 1.0
+
+
+@pytest.mark.parametrize("rule", ["robot", "payload", "pitch", "turn"])
+def test_each_rule_costs_in_proportion_to_its_weight(rule):
+    emap = rock_map()
+    field = CostField(emap, GEOM)
+    frame = local_frame((2.6, 3.1, 0.7), (5.0, 5.0, 0.0))
+    rng = np.random.default_rng(5)
+    x = np.zeros((3, 16, len(CHANNEL_NAMES)))
+    x[..., 0] = np.linspace(0.0, 2.5, 16) + rng.normal(0.0, 0.2, (3, 16))
+    x[..., 1] = rng.normal(0.0, 0.4, (3, 16))
+    for pair in (2, 4, 6):
+        a = rng.normal(0.0, 0.8, (3, 16))
+        x[..., pair], x[..., pair + 1] = np.cos(a), np.sin(a)
+    x = torch.from_numpy(x)
+    off = dict(robot=0.0, payload=0.0, pitch=0.0, turn=0.0)
+    one = trajectory_cost(x, field, frame, CostWeights(**dict(off, **{rule: 1.0})))
+    three = trajectory_cost(x, field, frame, CostWeights(**dict(off, **{rule: 3.0})))
+    assert float(one.max()) > 0.0
+    np.testing.assert_allclose(three.numpy(), 3.0 * one.numpy(), rtol=1e-9)
+    assert float(trajectory_cost(x, field, frame, CostWeights(**off)).abs().max()) == 0.0
+    with pytest.raises(ValueError, match=rule):
+        CostWeights(**{rule: -1.0})
 
 
 def test_cost_field_blocks_unknown_and_off_map_cells():

@@ -22,7 +22,7 @@ bilinearly (``torch.nn.functional.grid_sample``) in the map frame.
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 import torch
@@ -53,6 +53,12 @@ class CostWeights:
     payload_margin_m: float = 0.04
     pitch_margin_m: float = 0.03
     max_turn_rad: float = math.radians(14.0)
+
+    def __post_init__(self) -> None:
+        negative = [n for n in ("robot", "payload", "pitch", "turn") if getattr(self, n) < 0]
+        if negative:
+            raise ValueError("cost weights must be >= 0: %s" % ", ".join(
+                "%s = %g" % (n, getattr(self, n)) for n in negative))
 
 
 class CostField:
@@ -108,6 +114,8 @@ class CostField:
         self._shape = self._height.shape  # padded (ny + 2, nx + 2)
         #: robot clearance (m) on the map's own cells, numpy [ny, nx]
         self.clearance_m = self._clear[1:-1, 1:-1]
+        self._affines = {}  # type: Dict[Tuple[Optional[LocalFrame], torch.dtype], torch.Tensor]
+        self._team = {}  # type: Dict[torch.dtype, Dict[str, torch.Tensor]]
 
     @staticmethod
     def _tensor(a: np.ndarray) -> torch.Tensor:
@@ -132,11 +140,30 @@ class CostField:
                       frame: Optional[LocalFrame] = None) -> torch.Tensor:
         """Bilinear ``field`` ([1, K, ny+2, nx+2]: one of the fields, or ``stacked``) at
         ``points`` (..., 2) in ``frame`` (None: the map frame) -> (K, ...)."""
-        aff = torch.from_numpy(self.grid_affine(frame)).to(points.dtype)
-        grid = points @ aff[:2] + aff[2]
+        aff = self._affines.get((frame, points.dtype))
+        if aff is None:  # one per frame: the guidance and repair sample the same frame often
+            aff = torch.from_numpy(self.grid_affine(frame)).to(points.dtype)
+            self._affines[(frame, points.dtype)] = aff
+        grid = torch.addmm(aff[2], points.reshape(-1, 2), aff[:2])
         out = F.grid_sample(field.to(points.dtype), grid.reshape(1, 1, -1, 2), mode="bilinear",
                             padding_mode="border", align_corners=True)
         return out.reshape((field.shape[1],) + tuple(points.shape[:-1]))
+
+    def team_points(self, dtype: torch.dtype) -> Dict[str, torch.Tensor]:
+        """The team's constants for ``trajectory_cost`` as tensors of ``dtype`` (made once):
+        ``side`` (2, 1) mount offsets along the payload axis, ``body`` (2, U, 1) offsets along
+        each robot's long axis, ``t`` (T,) payload axis fractions, ``mount_z`` (2,) h_m."""
+        team = self._team.get(dtype)
+        if team is None:
+            geom = self.geom
+            d = float(geom.mount_distance)
+            half = torch.tensor([0.5 * float(v) for v in geom.footprint_length], dtype=dtype)
+            team = {"side": torch.tensor([-0.5 * d, 0.5 * d], dtype=dtype)[:, None],
+                    "body": (half[:, None] * torch.tensor(_ROBOT_U, dtype=dtype))[..., None],
+                    "t": torch.tensor(_PAYLOAD_T, dtype=dtype),
+                    "mount_z": torch.tensor([float(v) for v in geom.mount_height], dtype=dtype)}
+            self._team[dtype] = team
+        return team
 
     def sample(self, field: torch.Tensor, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Bilinear ``field`` at map-frame points x, y (any equal shapes) -> that shape."""
@@ -148,43 +175,45 @@ def trajectory_cost(traj: torch.Tensor, field: CostField, frame: LocalFrame,
     """Cost (B,) of raw trajectories (B, L, C) in ``frame`` (0 = no rule near breaking).
 
     Every field is sampled in one ``grid_sample`` call over all the points (the robots' axis
-    points, their centres, the payload's axis points): the repair calls this tens of times
-    per task on a few candidates, where the count of tensor operations is the cost.
+    points, their centres, the payload's axis points), and every rule's violations go
+    through one ``relu``: each rule costs ``w relu(v)^2 = relu(sqrt(w) v)^2``. The repair calls
+    this tens of times per task on a few candidates, where the count of tensor operations is
+    the cost.
     """
     geom = field.geom
     d = float(geom.mount_distance)
     b, n = traj.shape[0], traj.shape[1]
+    team = field.team_points(traj.dtype)
     # unit vectors of the payload axis and the two headings: (B, L, 3, 2)
     pairs = traj[..., Channel.COS_PSI:Channel.SIN_H2 + 1].reshape(b, n, 3, 2)
-    unit = pairs / (torch.sqrt((pairs ** 2).sum(-1, keepdim=True)) + 1e-6)
+    unit = pairs / (torch.sqrt((pairs * pairs).sum(-1, keepdim=True)) + 1e-6)
     axis, heading = unit[:, :, 0], unit[:, :, 1:]
     centre = traj[..., Channel.X:Channel.Y + 1]
-    side = traj.new_tensor([-0.5 * d, 0.5 * d])[:, None]
-    robots = centre[:, :, None] + side * axis[:, :, None]                    # (B, L, 2, 2)
-    half = traj.new_tensor([0.5 * float(v) for v in geom.footprint_length])
-    u = traj.new_tensor(_ROBOT_U)
+    robots = centre[:, :, None] + team["side"] * axis[:, :, None]            # (B, L, 2, 2)
     # points on each robot's long axis (B, L, 2, U, 2), then on the payload's (B, L, T, 2)
-    body = robots[:, :, :, None] + (half[:, None] * u)[..., None] * heading[:, :, :, None]
-    t = traj.new_tensor(_PAYLOAD_T)
+    body = robots[:, :, :, None] + team["body"] * heading[:, :, :, None]
+    t = team["t"]
     along = robots[:, :, None, 0] + t[:, None] * (robots[:, :, 1] - robots[:, :, 0])[:, :, None]
     n_body = 2 * len(_ROBOT_U)
     pts = torch.cat((body.reshape(b, n, n_body, 2), robots, along), dim=2)    # (B, L, P, 2)
     out = field.sample_points(field.stacked, pts, frame)                       # (3, B, L, P)
     clear = out[0, :, :, :n_body]
-    cost = weights.robot * (F.relu(weights.robot_margin_m - clear) ** 2).sum((1, 2))
-    z = out[1, :, :, n_body:n_body + 2] + traj.new_tensor([float(v) for v in geom.mount_height])
+    z = out[1, :, :, n_body:n_body + 2] + team["mount_z"]
     za, zb = z[..., 0], z[..., 1]
     terrain = out[2, :, :, n_body + 2:]
-    # payload bottom along its axis
-    bottom = za[..., None] + t * (zb - za)[..., None]
-    gap = bottom - terrain - float(geom.clearance)
-    cost = cost + weights.payload * (F.relu(weights.payload_margin_m - gap) ** 2).sum((1, 2))
-    pitch = torch.abs(zb - za) - d * math.sin(float(geom.max_pitch))
-    cost = cost + weights.pitch * (F.relu(pitch + weights.pitch_margin_m) ** 2).sum(1)
+    # the payload bottom's height above the terrain along its axis
+    above = za[..., None] + t * (zb - za)[..., None] - terrain
     # payload turn per segment: the angle between consecutive (cos, sin) psi vectors
     cp, sp = axis[..., 0], axis[..., 1]
     cross = cp[:, :-1] * sp[:, 1:] - sp[:, :-1] * cp[:, 1:]
     dot = cp[:, :-1] * cp[:, 1:] + sp[:, :-1] * sp[:, 1:]
-    turn = torch.atan2(cross, dot)
-    cost = cost + weights.turn * (F.relu(torch.abs(turn) - weights.max_turn_rad) ** 2).sum(1)
-    return cost
+    violation = torch.cat((
+        math.sqrt(weights.robot) * (weights.robot_margin_m - clear).reshape(b, -1),
+        math.sqrt(weights.payload) * (weights.payload_margin_m + float(geom.clearance)
+                                      - above).reshape(b, -1),
+        math.sqrt(weights.pitch) * (torch.abs(zb - za) + weights.pitch_margin_m
+                                    - d * math.sin(float(geom.max_pitch))),
+        math.sqrt(weights.turn) * (torch.abs(torch.atan2(cross, dot)) - weights.max_turn_rad)),
+        dim=1)
+    r = F.relu(violation)
+    return (r * r).sum(1)
