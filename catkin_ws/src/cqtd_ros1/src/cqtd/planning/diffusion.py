@@ -499,7 +499,7 @@ def _onednn(enabled: bool) -> Iterator[None]:
     """oneDNN (mkldnn) CPU kernels on or off inside the block, torch's setting restored after.
 
     For this model's convolutions (batch 8, 8 to 256 channels, 16 to 64 steps) PyTorch's
-    native kernels beat oneDNN's on one CPU thread (the denoiser ~15 % faster, measured).
+    native kernels beat oneDNN's on one CPU thread (the denoiser ~13 % faster at batch 8).
     """
     before = torch.backends.mkldnn.enabled
     torch.backends.mkldnn.enabled = enabled
