@@ -24,10 +24,13 @@ One ``plan`` call:
    ``route_candidate``, the coarse route itself (``info["source"] = "route"`` when it wins) --
    preferring one that stays valid with footprints and payload widened by ``margin_m`` (room
    for tracking error). ``info["sampled"]`` counts the trajectories sampled, all legs.
-5. **Repair** (bounded): when none is valid, the ``repair_candidates`` lowest-cost ones get
-   ``repair_iters`` gradient steps on the same costs plus a smoothness term, endpoints held,
-   and are checked again after each of ``repair_rounds`` shares of the steps (one valid with
-   the margin ends the repair; otherwise the shortest valid after any share).
+5. **Repair** (bounded): when none is valid -- or, with ``repair_for_margin``, none is valid
+   with the margin -- the ``repair_candidates`` lowest-cost ones get ``repair_iters`` gradient
+   steps on the same costs plus a smoothness term, endpoints held, and are checked again after
+   each of ``repair_rounds`` shares of the steps (one valid with the margin ends the repair
+   and wins; otherwise a candidate valid without the margin stays the answer, and without one
+   the shortest valid repair after any share). Plans valid only without the margin graze
+   obstacles and are the ones that touch them when driven.
 6. **Fallback**: still nothing valid -> ``astar`` with the remaining budget, first on the
    geometry widened by each of ``fallback_margins_m`` in turn (each search at most
    ``fallback_margin_share`` of what is left; its plan is still checked with the true
@@ -107,6 +110,9 @@ class CQTDConfig(StrictModel):
                                            "repaired candidates checked after each; one valid "
                                            "with the margin ends the repair")
     repair_step_m: float = Field(0.05, gt=0.0, le=1.0, description="m, Adam step of the repair")
+    repair_for_margin: bool = Field(True, description="repair also when the valid candidates "
+                                                      "all lack the margin: a repaired one "
+                                                      "with it wins, else the valid one stays")
     smoothness: float = Field(2.0, ge=0.0, description="weight of the repair smoothness term")
     fallback: Literal["astar", "none"] = Field("astar", description="when nothing is valid")
     warm_start: float = Field(0.0, ge=0.0, le=1.0,
@@ -291,18 +297,23 @@ class CQTDPlanner:
         info["sampled"] = info.get("sampled", 0) + len(raw)
         best, clean, roomy = self._best_valid(emap, leg_task, self._decode(emap, frame, raw))
         info["clean_samples"] = info.get("clean_samples", 0) + clean
-        if route is not None and not roomy and (best is None or _length(route) < _length(best)):
-            return _Leg(route.robots_xy, route.robot_yaw, "route")  # valid, without the room
-        if best is not None:
+        if best is not None and roomy:
             return _Leg(best.robots_xy, best.robot_yaw, "sample")
+        kept = None  # type: Optional[_Leg]  # valid without the room, while the repair looks
+        if route is not None and (best is None or _length(route) < _length(best)):
+            kept = _Leg(route.robots_xy, route.robot_yaw, "route")
+        elif best is not None:
+            kept = _Leg(best.robots_xy, best.robot_yaw, "sample")
+        if kept is not None and not self.config.repair_for_margin:
+            return kept
         if self.config.repair_candidates == 0 or self.config.repair_iters == 0:
-            return None
+            return kept
         if self.clock() - t0 > budget:
-            return None
+            return kept
         with torch.no_grad():
             cost = trajectory_cost(torch.from_numpy(raw).float(), field, frame, self.weights)
         order = np.argsort(cost.numpy())[:self.config.repair_candidates]
-        best = None  # the repair in shares, checked after each
+        best, roomy = None, False  # the repair in shares, checked after each
         for fixed in self._repair(field, frame, raw[order], has_yaw):
             found, clean, roomy = self._best_valid(emap, leg_task,
                                                    self._decode(emap, frame, fixed))
@@ -311,9 +322,9 @@ class CQTDPlanner:
                 best = found
             if roomy or self.clock() - t0 > budget:
                 break
-        if best is not None:
+        if best is not None and (roomy or kept is None):
             return _Leg(best.robots_xy, best.robot_yaw, "repair")
-        return None
+        return kept
 
     def _sample(self, emap, field, frame: LocalFrame, headings, has_yaw: bool,
                 gen: torch.Generator, route_raw: Optional[np.ndarray]) -> np.ndarray:
