@@ -267,6 +267,33 @@ def test_the_coarse_route_is_a_candidate_and_named_when_it_wins(tiny_model):
     assert walled.info["sampled"] == planner.config.candidates
 
 
+def test_a_plan_without_the_margin_is_repaired_for_it_and_kept_when_that_fails(tiny_model):
+    """A corridor the team fits but the team widened by 0.5 m does not: the route is valid
+    without the margin. With ``repair_for_margin`` the repair runs; it wins only with the
+    margin, otherwise the valid plan found before stays."""
+    def corridor(x, y):
+        return np.where(np.abs(y - 4.0) >= 1.1, 1.0, 0.0)
+    emap = build_map((8.0, 8.0), 0.1, origin=(0.05, 0.05), terrain=corridor)
+    task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+    wide = GEOM.widened(0.5)
+    results = {}
+    for repair in (False, True):
+        planner = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, fallback="none",
+                                               margin_m=0.5, repair_for_margin=repair))
+        results[repair] = planner.plan(emap, task, 10.0)
+    without = results[False]
+    assert without.success and without.info["source"] in ("route", "sample")
+    assert "clean_repairs" not in without.info  # valid: no repair without the flag
+    assert not check_plan(emap, wide, task, without.plan).valid
+    with_ = results[True]
+    assert with_.success and "clean_repairs" in with_.info
+    if with_.info["source"] == "repair":
+        assert check_plan(emap, wide, task, with_.plan).valid
+    else:
+        assert with_.info["source"] == without.info["source"]
+        np.testing.assert_array_equal(with_.plan.robots_xy, without.plan.robots_xy)
+
+
 def test_without_fallback_a_failure_is_reported_not_raised(tiny_model):
     emap = wall_map()  # no gap: nothing crosses
     task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
