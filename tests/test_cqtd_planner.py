@@ -119,12 +119,11 @@ def test_cost_field_blocks_unknown_and_off_map_cells():
     elev[:, 30:] = np.nan
     field = CostField(build_map((4.0, 4.0), 0.1, (0.05, 0.05)), GEOM)
     known = CostField(ElevationMap(elev, 0.1, (0.05, 0.05)), GEOM)
-    x = torch.tensor([1.0, 3.5, -0.5])
-    y = torch.tensor([2.0, 2.0, 2.0])
-    clear = known.sample(known.robot_clearance, x, y)
+    points = torch.tensor([[1.0, 2.0], [3.5, 2.0], [-0.5, 2.0]])  # map frame
+    clear = known.sample_points(known.robot_clearance, points)[0]
     assert float(clear[0]) > 1.0          # well inside the known part
     assert float(clear[1]) < 0.05         # unknown cells block
-    assert float(field.sample(field.robot_clearance, x, y)[2]) < 0.05  # off the map blocks
+    assert float(field.sample_points(field.robot_clearance, points)[0, 2]) < 0.05  # off the map
 
 
 def test_cost_is_the_same_in_any_task_frame():

@@ -165,10 +165,6 @@ class CostField:
             self._team[dtype] = team
         return team
 
-    def sample(self, field: torch.Tensor, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        """Bilinear ``field`` at map-frame points x, y (any equal shapes) -> that shape."""
-        return self.sample_points(field, torch.stack([x, y], dim=-1))[0]
-
 
 def trajectory_cost(traj: torch.Tensor, field: CostField, frame: LocalFrame,
                     weights: CostWeights = CostWeights()) -> torch.Tensor:
