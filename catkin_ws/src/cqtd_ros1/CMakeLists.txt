@@ -11,7 +11,7 @@ catkin_python_setup()
 # --- Messages and actions -----------------------------------------------------------------------
 # Only std_msgs, geometry_msgs and actionlib_msgs ship CMake configs on Debian 12 (with the packages
 # of docker/ros-packages.txt), so messages here depend on those alone.
-add_message_files(FILES TeamState.msg TeamPlan.msg TeamProgress.msg SafetyStatus.msg)
+add_message_files(FILES TeamState.msg TeamPlan.msg TeamProgress.msg SafetyStatus.msg Heartbeat.msg)
 add_action_files(FILES Transport.action)
 generate_messages(DEPENDENCIES std_msgs geometry_msgs actionlib_msgs)
 
