@@ -1,11 +1,11 @@
-"""cqtd.command.bridge: the command ramp, velocity clamp, watchdog, CHAMP health, stamp order."""
+"""cqtd.command.bridge: the command ramp, velocity clamp, watchdog, CHAMP health, stamp gate."""
 
 import numpy as np
 import pytest
 from pydantic import ValidationError
 
 from cqtd.command.bridge import (BridgeConfig, ChampHealth, CommandBridge, CommandMode,
-                                 StampOrder, accel_array, limits_array)
+                                 StampGate, StampVerdict, accel_array, limits_array)
 from cqtd.calibration import DEFAULT_CALIBRATION_DIR, load_robot_calibration
 
 VMAX = np.array([0.5, 0.25, 0.5])
@@ -96,11 +96,89 @@ def test_champ_health_needs_fresh_odom_and_imu():
     assert h2.ok(1.2) and not h2.ok(1.51)
 
 
-def test_stamp_order_drops_old_and_repeated():
-    s = StampOrder()
-    assert s.accept(1.0) and s.accept(1.5)
-    assert not s.accept(1.5) and not s.accept(1.2)
-    assert s.accept(1.6)
+def test_clock_jump_back_makes_an_old_command_stale_not_fresh():
+    # the command arrived at 100 s; the clock jumps back to 90 s: its age is unknown, so the
+    # output ramps down instead of walking on it until the clock catches up
+    b = CommandBridge(BridgeConfig(command_timeout=0.25), VMAX, AMAX)
+    run(b, (0.5, 0.0, 0.0), 99.0, 100.0)
+    b.update(90.0, (0.5, 0.0, 0.0), 99.98)
+    out = b.update(90.1, (0.5, 0.0, 0.0), 99.98)
+    assert b.mode == CommandMode.RAMP_DOWN
+    assert out[0] == pytest.approx(0.5 - 1.0 * 0.1)
+    out = run(b, (0.5, 0.0, 0.0), 90.12, 91.0, stamp=99.98, fresh=False)
+    assert out[-1][0] == 0.0
+
+
+def test_champ_health_after_a_clock_jump_back_is_not_ok():
+    h = ChampHealth(0.5)
+    h.odom_received(100.0)
+    h.imu_received(100.0)
+    assert h.ok(99.8)                          # small negative ages (thread races) are fine
+    assert not h.ok(90.0)                      # 10 s "in the future": unknown age, not fresh
+    h.odom_received(90.0)
+    h.imu_received(90.0)
+    assert h.ok(90.1)
+
+
+def test_stamp_gate_drops_old_and_repeated():
+    g = StampGate("odom/raw", 0.25)
+    assert g.check(1.0, 1.0).accepted and g.check(1.5, 1.5).accepted
+    repeated, older = g.check(1.5, 1.52), g.check(1.4, 1.52)
+    assert repeated.verdict is StampVerdict.OUT_OF_ORDER
+    assert older.verdict is StampVerdict.OUT_OF_ORDER
+    assert older.reason == ("odom/raw stamp 0.100 s behind the newest accepted one: dropped "
+                            "(out of order)")
+    assert g.check(1.6, 1.6).accepted
+
+
+def test_stamp_jump_ahead_is_named_and_the_next_message_passes():
+    g = StampGate("odom/raw", 0.25)
+    assert g.check(5.00, 5.00).accepted
+    jump = g.check(15.02, 5.02)                # one message stamped +10 s (clock jump)
+    assert jump.verdict is StampVerdict.STAMP_JUMP and not jump.accepted
+    assert jump.offset == pytest.approx(10.0)
+    assert jump.reason == ("odom/raw stamp 10.00 s ahead of the receive time: dropped "
+                           "(clock jump?)")
+    assert g.newest == 5.00                    # not remembered as the newest stamp
+    assert g.check(5.04, 5.04).accepted        # recovery: the very next message
+    assert g.recent_jump(5.3, 0.5) == jump.reason
+    assert g.recent_jump(5.6, 0.5) == ""
+
+
+def test_stamp_jump_behind_is_named_and_dropped():
+    g = StampGate("imu/data", 0.25)
+    assert g.check(20.0, 20.0).accepted
+    jump = g.check(10.02, 20.02)
+    assert jump.verdict is StampVerdict.STAMP_JUMP
+    assert jump.reason == "imu/data stamp 10.00 s behind the receive time: dropped (clock jump?)"
+    assert g.check(20.04, 20.04).accepted
+    # a stamp within the tolerance (latency, clock sync) is fine
+    assert g.check(20.10, 20.30).accepted
+
+
+def test_receive_clock_jump_back_restarts_the_order_check():
+    g = StampGate("odom/raw", 0.25)
+    for k in range(5):
+        assert g.check(100.0 + 0.02 * k, 100.0 + 0.02 * k).accepted
+    # this machine's clock (and CHAMP's stamps with it) jumps back by 10 s: the newest accepted
+    # stamp is now 10 s ahead of the receive time; without the reset all would be out of order
+    first = g.check(90.10, 90.10)
+    assert first.accepted and first.reset and first.reset_lead == pytest.approx(9.98)
+    second = g.check(90.12, 90.12)
+    assert second.accepted and not second.reset
+    # a stamp still on the old clock is now a stamp jump, not the new newest
+    assert g.check(100.2, 90.14).verdict is StampVerdict.STAMP_JUMP
+    assert g.check(90.16, 90.16).accepted
+
+
+def test_stamp_tolerance_must_be_below_champ_timeout():
+    assert BridgeConfig().stamp_tolerance < BridgeConfig().champ_timeout
+    with pytest.raises(ValidationError, match="stamp_tolerance"):
+        BridgeConfig(stamp_tolerance=0.5, champ_timeout=0.5)
+    with pytest.raises(ValidationError):
+        BridgeConfig(stamp_tolerance=0.0)
+    with pytest.raises(ValueError):
+        StampGate("odom/raw", 0.0)
 
 
 def test_shipped_bridge_yaml_matches_the_model_defaults():

@@ -20,6 +20,14 @@ champ_timeout: 0.5
 # champ_ok also needs imu/data within champ_timeout; default true.
 require_imu: true
 
+# Time faults: an odom/raw or imu/data stamp farther than this from its receive time (ahead or
+# behind: a clock jump, or a sensor clock not synchronised with this machine's) is dropped as a
+# stamp jump and named in the diagnostics; the next good message passes. Stamps not newer than the
+# newest accepted one are dropped as out of order (after a jump back of this machine's own clock
+# the order check restarts). CHAMP's clock must agree with this machine's within it (chrony).
+# s; default 0.25, range (0, 5], less than champ_timeout.
+stamp_tolerance: 0.25
+
 # Calibration folder holding <robot>.yaml (velocity and acceleration limits);
 # '' (default) = the repository's calibration/.
 calibration_dir: ""

@@ -12,14 +12,22 @@ command lives here. ``CommandBridge.update`` runs at the bridge's rate (50 Hz by
   it is older than ``2 * command_timeout`` (or none ever arrived) the output is exactly zero.
 
 ``ChampHealth`` keeps the receive times of CHAMP's ``odom/raw`` and ``imu/data``: CHAMP is ok while
-both arrived within ``champ_timeout``. ``StampOrder`` drops out-of-order (or repeated) stamps.
+both arrived within ``champ_timeout``. ``StampGate`` judges each sensor stamp against its receive
+time (SPEC 9: any clock may jump): a stamp more than ``stamp_tolerance`` from the receive time is a
+stamp jump, dropped and named but not remembered, so the next good message passes; an out-of-order
+(or repeated) stamp is dropped; if the receiving clock itself jumps back, the order check restarts.
+
+Times are arguments (s, one clock: the node's ROS time, sim time under use_sim_time). Ages of a
+command or a message from before a clock jump back by more than the timeout are unknown: such a
+command counts as stale and such a sensor as silent, never as fresh until the clock catches up.
 """
 
 import enum
+from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from cqtd.calibration import AccelerationLimits, VelocityLimits
 from cqtd.config import StrictModel
@@ -38,10 +46,23 @@ class BridgeConfig(StrictModel):
     champ_timeout: float = Field(0.5, gt=0.0, le=10.0,
                                  description="s, odom/raw (and imu/data) silent longer: not ok")
     require_imu: bool = Field(True, description="champ_ok also needs imu/data within champ_timeout")
+    stamp_tolerance: float = Field(0.25, gt=0.0, le=5.0,
+                                   description="s, a sensor stamp farther than this from its "
+                                               "receive time is a stamp jump (dropped); less "
+                                               "than champ_timeout")
     calibration_dir: str = Field("", description="calibration folder (velocity and acceleration "
                                                  "limits); '' = the shipped one")
     robot: str = Field("", description="calibration file name (<robot>.yaml); '' = the last "
                                        "component of the node's namespace")
+
+    @model_validator(mode="after")
+    def _jump_shorter_than_silence(self) -> "BridgeConfig":
+        # A stamp accepted up to stamp_tolerance ahead drops the real messages behind it for as
+        # long: that alone must never make CHAMP look silent.
+        if self.stamp_tolerance >= self.champ_timeout:
+            raise ValueError("stamp_tolerance %.3f s must be less than champ_timeout %.3f s"
+                             % (self.stamp_tolerance, self.champ_timeout))
+        return self
 
 
 class CommandMode(enum.Enum):
@@ -99,7 +120,8 @@ class CommandBridge:
             self.mode = CommandMode.ZERO
             self.output = np.zeros(3)
             return self.output.copy()
-        if age > self.cfg.command_timeout:
+        if age > self.cfg.command_timeout or age < -self.cfg.command_timeout:
+            # stale, or of unknown age (the clock jumped back since it arrived): ramp down
             self.mode = CommandMode.RAMP_DOWN
             target = np.zeros(3)
         else:
@@ -133,7 +155,8 @@ class ChampHealth:
         self.last_imu = float(now)
 
     def _fresh(self, last: Optional[float], now: float) -> bool:
-        return last is not None and now - last <= self.timeout
+        # |age|: a message from before a clock jump back is of unknown age, not fresh
+        return last is not None and abs(now - last) <= self.timeout
 
     def ok(self, now: float) -> bool:
         """True while odom/raw (and imu/data if required) are no older than the timeout."""
@@ -145,14 +168,80 @@ class ChampHealth:
         return float("inf") if last is None else now - last
 
 
-class StampOrder:
-    """Accepts strictly increasing stamps only (older or repeated ones are dropped)."""
+class StampVerdict(enum.Enum):
+    """What ``StampGate.check`` made of one stamp."""
 
-    def __init__(self) -> None:
-        self.last: Optional[float] = None
+    ACCEPTED = "accepted"
+    STAMP_JUMP = "stamp jump"        # farther than the tolerance from the receive time
+    OUT_OF_ORDER = "out of order"    # not newer than the newest accepted stamp
 
-    def accept(self, stamp: float) -> bool:
-        if self.last is not None and stamp <= self.last:
-            return False
-        self.last = float(stamp)
-        return True
+
+@dataclass(frozen=True)
+class StampCheck:
+    """One stamp's verdict; ``offset`` = stamp - receive time (s); ``reason``: why it was dropped
+    ('' if not); ``reset_lead``: if the order check restarted first (the receiving clock jumped
+    back), how far (s) the newest accepted stamp lay ahead of the receive time, else None."""
+
+    verdict: StampVerdict
+    offset: float
+    reason: str
+    reset_lead: Optional[float] = None
+
+    @property
+    def accepted(self) -> bool:
+        return self.verdict is StampVerdict.ACCEPTED
+
+    @property
+    def reset(self) -> bool:
+        return self.reset_lead is not None
+
+
+class StampGate:
+    """Judges one sensor stream's stamps against their receive times.
+
+    A stamp more than ``tolerance`` s from the receive time (ahead or behind) is a stamp jump:
+    dropped, named, and not remembered as the newest stamp, so the next good message is accepted
+    (one jumped message costs one message, not the jump's length of them). Otherwise a stamp not
+    newer than the newest accepted one is dropped as out of order. When the newest accepted stamp
+    lies more than ``tolerance`` ahead of the receive time, the receiving clock jumped back: the
+    order check restarts instead of dropping every message until the clock catches up.
+
+    Args:
+        name: the stream, for the reasons (e.g. "odom/raw").
+        tolerance: s, > 0.
+    """
+
+    def __init__(self, name: str, tolerance: float) -> None:
+        if not tolerance > 0.0:
+            raise ValueError("stamp tolerance must be positive, got %r" % tolerance)
+        self.name = name
+        self.tolerance = float(tolerance)
+        self.newest: Optional[float] = None
+        self.last_jump_at: Optional[float] = None    # receive time of the last stamp jump
+        self.last_jump_reason = ""
+
+    def check(self, stamp: float, now: float) -> StampCheck:
+        """Accept or drop a message stamped ``stamp`` received at ``now`` (s, both)."""
+        offset = float(stamp) - float(now)
+        lead = None
+        if self.newest is not None and self.newest - now > self.tolerance:
+            lead = self.newest - now
+            self.newest = None
+        if abs(offset) > self.tolerance:
+            reason = ("%s stamp %.2f s %s the receive time: dropped (clock jump?)"
+                      % (self.name, abs(offset), "ahead of" if offset > 0 else "behind"))
+            self.last_jump_at = float(now)
+            self.last_jump_reason = reason
+            return StampCheck(StampVerdict.STAMP_JUMP, offset, reason, lead)
+        if self.newest is not None and stamp <= self.newest:
+            reason = ("%s stamp %.3f s behind the newest accepted one: dropped (out of order)"
+                      % (self.name, self.newest - stamp))
+            return StampCheck(StampVerdict.OUT_OF_ORDER, offset, reason, lead)
+        self.newest = float(stamp)
+        return StampCheck(StampVerdict.ACCEPTED, offset, "", lead)
+
+    def recent_jump(self, now: float, window: float) -> str:
+        """The last stamp jump's reason if it was received within ``window`` s of ``now``, else ''."""
+        if self.last_jump_at is None or abs(now - self.last_jump_at) > window:
+            return ""
+        return self.last_jump_reason
