@@ -4,7 +4,8 @@
   <version>0.1.0</version>
   <description>
     Bridge between the CQTD team nodes and CHAMP on a Unitree Go1, one per robot namespace: command
-    watchdog (zero cmd_vel when commands go stale), odometry, IMU and pose relays.
+    watchdog (zero cmd_vel when commands go stale), odometry, IMU and pose relays; and
+    cmd_watchdog_node, which holds CHAMP at zero when the bridge itself dies.
   </description>
   <maintainer email="cqtd@example.com">CQTD maintainers</maintainer>
   <license>Proprietary</license>
@@ -14,6 +15,7 @@
   <depend>rospy</depend>  <!-- also find_package()-ed in CMakeLists.txt -->
 
   <!-- Used by the nodes at run time -->
+  <exec_depend>cqtd_ros1</exec_depend>  <!-- core cqtd, messages (Heartbeat), conversions, params -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
