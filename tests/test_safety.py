@@ -13,8 +13,9 @@ from cqtd.safety.monitor import (PayloadMonitor, PayloadMonitorNodeConfig, Safet
 from team_maps import build_map
 
 #: The level tests were written for mount-distance thresholds of 0.03 / 0.05 m (the shipped
-#: defaults are looser, since they judge fused poses); the logic under test is the same.
-TIGHT_MOUNT = dict(mount_error_slow=0.03, mount_error_stop=0.05)
+#: defaults are looser, since they judge fused poses); the logic under test is the same. They
+#: start from a settled team (ready_settle 0); the start-up settling has tests of its own.
+TIGHT_MOUNT = dict(mount_error_slow=0.03, mount_error_stop=0.05, ready_settle=0.0)
 TIGHT = SafetyConfig(**TIGHT_MOUNT)
 
 D = 1.20
@@ -153,7 +154,7 @@ def test_relative_yaw_limit_only_when_configured(geom):
     poses = side_by_side(yaw_offsets=(0.0, math.radians(40)))
     free = Feed(PayloadMonitor(TIGHT, geom))
     assert free(0.0, poses).level == SafetyLevel.OK
-    limited = Feed(PayloadMonitor(SafetyConfig(relative_yaw_slow_deg=30.0,
+    limited = Feed(PayloadMonitor(SafetyConfig(ready_settle=0.0, relative_yaw_slow_deg=30.0,
                                                relative_yaw_stop_deg=45.0), geom))
     s = limited(0.0, poses)
     assert s.level == SafetyLevel.SLOW
@@ -178,7 +179,7 @@ def test_heights_from_map_give_3d_distance_and_pitch(geom):
     planar = Feed(PayloadMonitor(TIGHT, geom))
     assert planar(0.0, poses).level == SafetyLevel.STOP   # planar gap is ~6 cm short
     steep = build_map((6.0, 6.0), 0.05, terrain=lambda x, y: 0.5 * x)
-    s = Feed(PayloadMonitor(SafetyConfig(mount_error_stop=0.5, mount_error_slow=0.5), geom,
+    s = Feed(PayloadMonitor(SafetyConfig(mount_error_stop=0.5, mount_error_slow=0.5, ready_settle=0.0), geom,
                             steep))(0.0, side_by_side(D / math.sqrt(1.25), cx=3.0, cy=3.0))
     assert s.level == SafetyLevel.STOP and any("pitch" in r for r in s.reasons)
 
@@ -196,3 +197,81 @@ def test_shipped_yaml_parses_to_the_documented_defaults():
             / "safety.yaml")
     assert PayloadMonitorNodeConfig.model_validate(yaml.safe_load(path.read_text())) \
         == PayloadMonitorNodeConfig()
+
+
+def test_node_faults_stop_and_name_the_node_and_a_restart_latches(geom):
+    from cqtd.safety.liveness import Liveness
+
+    live = Liveness(["/go1_a/tracker"], 0.2)
+    m = PayloadMonitor(TIGHT, geom)
+    poses = side_by_side()
+    live.beat("/go1_a/tracker", "i1", 0.0)
+    s = m.update(0.1, poses, (0.1, 0.1), (True, True), (0.1, 0.1), (None, None),
+                 live.faults(0.1), live.take_restarts())
+    assert s.level == SafetyLevel.OK
+    s = m.update(0.5, poses, (0.5, 0.5), (True, True), (0.5, 0.5), (None, None),
+                 live.faults(0.5), live.take_restarts())
+    assert s.level == SafetyLevel.STOP and s.latched
+    assert any("/go1_a/tracker" in r and "silent" in r for r in s.reasons), s.reasons
+    # The node comes back as a new process: one more STOP reason, still latched; once it beats,
+    # clear_stop releases the team.
+    live.beat("/go1_a/tracker", "i2", 0.6)
+    s = m.update(0.6, poses, (0.6, 0.6), (True, True), (0.6, 0.6), (None, None),
+                 live.faults(0.6), live.take_restarts())
+    assert any("restarted" in r for r in s.reasons) and s.latched
+    live.beat("/go1_a/tracker", "i2", 0.7)
+    m.update(0.7, poses, (0.7, 0.7), (True, True), (0.7, 0.7), (None, None),
+             live.faults(0.7), live.take_restarts())
+    ok, msg = m.clear(0.7)
+    assert ok, msg
+
+
+def test_a_missing_node_holds_start_up_unlatched(geom):
+    from cqtd.safety.liveness import Liveness
+
+    live = Liveness(["/team/team_planner"], 0.2)
+    m = PayloadMonitor(TIGHT, geom)
+    s = m.update(0.0, side_by_side(), (0.0, 0.0), (True, True), (0.0, 0.0), (None, None),
+                 live.faults(0.0))
+    assert s.level == SafetyLevel.STOP and not s.latched and not s.ready
+    assert any("team_planner" in r and "not running" in r for r in s.reasons)
+
+
+def test_teleop_suspends_the_tracking_checks_but_not_the_payload_limits(geom):
+    m = PayloadMonitor(TIGHT, geom)
+    far = (0.2, 5.0)                      # tracking errors far past STOP while a person drives
+    s = m.update(0.0, side_by_side(), (0.0, 0.0), (True, True), (0.0, 0.0), far, teleop=True)
+    assert s.level == SafetyLevel.OK and s.teleop
+    s = m.update(0.1, side_by_side(gap=D + 0.1), (0.1, 0.1), (True, True), (0.1, 0.1), far,
+                 teleop=True)
+    assert s.level == SafetyLevel.STOP and s.latched        # the mount distance still stops
+    m2 = PayloadMonitor(TIGHT, geom)
+    s = m2.update(0.0, side_by_side(), (0.0, 0.0), (True, True), (0.0, 0.0), far)
+    assert s.level == SafetyLevel.STOP                       # the same errors in auto mode
+
+
+def test_start_up_settles_before_stops_latch(geom):
+    m = PayloadMonitor(SafetyConfig(ready_settle=2.0, **{k: v for k, v in TIGHT_MOUNT.items()
+                                                        if k != "ready_settle"}), geom)
+    f = Feed(m)
+    s = f(0.0, side_by_side())
+    assert s.level == SafetyLevel.STOP and not s.latched and not s.ready
+    assert any("settling" in r for r in s.reasons)
+    # a start-up gap in a pose (stale) does not latch and restarts the settling
+    s = f(1.0, side_by_side(), pose_stamps=(0.0, 1.0))
+    assert s.level == SafetyLevel.STOP and not s.latched
+    s = f(2.5, side_by_side())
+    assert not s.ready
+    s = f(4.6, side_by_side())
+    assert s.ready and s.level == SafetyLevel.OK
+    s = f(5.0, side_by_side(), pose_stamps=(4.0, 5.0))       # after start-up a gap latches
+    assert s.level == SafetyLevel.STOP and s.latched
+
+
+def test_latch_from_outside_needs_clear(geom):
+    m = PayloadMonitor(TIGHT, geom)
+    m.latch(0.0, "payload_monitor restarted while the team ran")
+    s = Feed(m)(0.1, side_by_side())
+    assert s.level == SafetyLevel.STOP and s.latched and "restarted" in " ".join(s.reasons)
+    assert m.clear(0.1)[0]
+    assert Feed(m)(0.2, side_by_side()).level == SafetyLevel.OK

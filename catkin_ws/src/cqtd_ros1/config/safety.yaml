@@ -53,3 +53,21 @@ thresholds:
   # Latch a STOP caused by missing inputs before every input has been seen once (start-up).
   # false: the team is STOP (unlatched) until all inputs arrive. Default false.
   latch_before_ready: false
+  # s, after start-up every input and supervised node must be present and free of STOP causes
+  # this long before the team is ready (OK) and STOPs latch; start-up's own gaps (nodes still
+  # loading) then never latch. Default 2.0, range [0, 60].
+  ready_settle: 2.0
+
+# Liveness of the command chain (cqtd.safety.liveness): each node named here sends
+# cqtd_ros1/Heartbeat on <its namespace>/heartbeat from its own control loop (~20 Hz). A node
+# never heard from holds start-up (STOP, unlatched); one silent longer than `timeout` (killed,
+# hung, starved) is a STOP naming it; a new process instance of a node (respawned) is a STOP
+# too. Either latches until /team/clear_stop.
+liveness:
+  # s, the oldest heartbeat a live node may have. Default 0.2 (4 beats), range (0, 10].
+  timeout: 0.2
+  # Node names supervised in each robot's namespace (/go1_a/champ_bridge, ...). Default
+  # [champ_bridge, cmd_watchdog, pose_ekf, tracker, cmd_mux]; [] = none.
+  robot_nodes: [champ_bridge, cmd_watchdog, pose_ekf, tracker, cmd_mux]
+  # Node names supervised beside this node (/team/team_planner). Default [team_planner].
+  team_nodes: [team_planner]

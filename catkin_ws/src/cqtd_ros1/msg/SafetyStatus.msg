@@ -11,3 +11,4 @@ float64 payload_pitch              # rad
 float64[2] relative_yaw            # rad, each robot's heading relative to side-by-side, folded mod pi
 float64[2] pose_age                # s, age of each robot's fused pose
 float64[2] tracking_error          # m, each robot's distance from its plan reference
+bool teleop                        # a person drives: the tracking checks are suspended

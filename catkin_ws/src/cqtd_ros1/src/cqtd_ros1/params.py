@@ -18,8 +18,14 @@ class ConfigError(ValueError):
     """A node's parameters do not match its config model."""
 
 
-def private_params(ignore=("rosdistro", "roslaunch", "run_id", "rosversion")) -> Dict[str, Any]:
-    """All of this node's private params as a dict (launch-level extras dropped)."""
+#: A node's own state under its private namespace (``~runtime/...``), never config.
+RUNTIME_KEY = "runtime"
+
+
+def private_params(ignore=("rosdistro", "roslaunch", "run_id", "rosversion", RUNTIME_KEY)
+                   ) -> Dict[str, Any]:
+    """All of this node's private params as a dict (launch-level extras and the node's own
+    ``~runtime/`` state dropped)."""
     ns = rospy.get_name() + "/"
     out: Dict[str, Any] = {}
     for name in rospy.get_param_names():

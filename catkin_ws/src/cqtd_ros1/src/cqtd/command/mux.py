@@ -95,6 +95,10 @@ class CommandMux:
         hb = self._heartbeat
         return hb is not None and hb[1] and now - hb[0] <= self.config.deadman_timeout
 
+    def safety_age(self, now: float) -> float:
+        """s since the last safety verdict arrived (inf if none)."""
+        return float("inf") if self._safety is None else now - self._safety[0]
+
     def safety_level(self, now: float) -> SafetyLevel:
         """The verdict in force at ``now``: STOP when none, stale or unknown."""
         s = self._safety

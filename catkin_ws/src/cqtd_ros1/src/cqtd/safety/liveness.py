@@ -51,7 +51,6 @@ class NodeFault:
     def describe(self) -> str:
         if self.kind == "missing":
             return "node %s not running (no heartbeat yet)" % self.node
-        if self.kind == "silent":
         return "node %s silent for %.2f s (died or hangs)" % (self.node, self.age)
 
 

@@ -9,9 +9,18 @@ errors and grades every figure against a SLOW and a STOP threshold:
 * payload pitch (rad; only with a map),
 * each robot's heading relative to side-by-side, folded mod pi (rad; optional ball-joint limit),
 * each robot's tracking error (m; only while its tracker reports one),
-* pose staleness and CHAMP health (STOP only): a missing, stale or non-finite input is STOP.
+* pose staleness and CHAMP health (STOP only): a missing, stale or non-finite input is STOP,
+* the liveness of the command chain's nodes (STOP only, ``cqtd.safety.liveness``): a node that
+  is missing, silent or restarted is STOP, and the reason names it.
 
-STOP **latches**: it holds until ``clear(now)`` is called while no STOP cause remains. SLOW
+Teleop is a mode: while a person drives (``teleop=True``) the checks that assume a plan (the
+tracking errors) are suspended; the payload's limits, CHAMP health, pose staleness and node
+liveness still STOP.
+
+STOP **latches**: it holds until ``clear(now)`` is called while no STOP cause remains. Latching
+starts once the team is *ready*: every input and every supervised node seen, and the verdict
+free of STOP causes for ``ready_settle`` seconds (start-up's own gaps do not latch); until then
+the team is STOP, unlatched (unless ``latch_before_ready``). SLOW
 clears with hysteresis: every graded figure must stay below ``(1 - hysteresis)`` times its SLOW
 threshold for ``clear_delay`` seconds. Time is an argument (``now``, s); nothing here reads a
 clock.
@@ -27,6 +36,7 @@ from pydantic import Field, model_validator
 
 from cqtd.calibration import TeamGeometry
 from cqtd.config import StrictModel
+from cqtd.safety.liveness import LivenessConfig, NodeFault
 from cqtd.team.constraints import relative_yaw
 from cqtd.team.kinematics import team_pose
 from cqtd.terrain.elevation_map import ElevationMap
@@ -68,6 +78,9 @@ class SafetyConfig(StrictModel):
                                description="s, figures stay below the clear level this long")
     latch_before_ready: bool = Field(
         False, description="latch STOP for missing inputs before every input has been seen once")
+    ready_settle: float = Field(
+        2.0, ge=0.0, le=60.0, description="s, the inputs must be all present and STOP-free this "
+                                          "long after start-up before STOPs latch")
 
     @model_validator(mode="after")
     def _ordered(self) -> "SafetyConfig":
@@ -94,6 +107,7 @@ class PayloadMonitorNodeConfig(StrictModel):
                                     description="s, an older tracker/error counts as absent")
     markers: bool = Field(True, description="publish the safety text marker on /team/markers")
     thresholds: SafetyConfig = SafetyConfig()
+    liveness: LivenessConfig = LivenessConfig()
 
 
 @dataclass(frozen=True)
@@ -111,6 +125,8 @@ class SafetyStatus:
         relative_yaw: rad, each robot's heading relative to side-by-side, folded mod pi.
         pose_age: s, age of each robot's fused pose.
         tracking_error: m, each robot's distance from its plan reference.
+        teleop: a person drives (tracking checks suspended).
+        ready: every input and node seen and settled: STOPs latch from now on.
     """
 
     stamp: float
@@ -123,6 +139,8 @@ class SafetyStatus:
     relative_yaw: Tuple[float, float]
     pose_age: Tuple[float, float]
     tracking_error: Tuple[float, float]
+    teleop: bool = False
+    ready: bool = False
 
 
 class _Grades:
@@ -179,6 +197,7 @@ class PayloadMonitor:
         self._slow_active = False
         self._clear_since: Optional[float] = None
         self._ready = False
+        self._settled_since: Optional[float] = None
         self._last: Optional[SafetyStatus] = None
 
     @property
@@ -202,7 +221,9 @@ class PayloadMonitor:
     def update(self, now: float, poses: Sequence[Optional[Pose2]],
                pose_stamps: Sequence[Optional[float]], champ_ok: Sequence[Optional[bool]],
                champ_stamps: Sequence[Optional[float]],
-               tracking_errors: Sequence[Optional[float]] = (None, None)) -> SafetyStatus:
+               tracking_errors: Sequence[Optional[float]] = (None, None),
+               node_faults: Sequence[NodeFault] = (), restarts: Sequence[str] = (),
+               teleop: bool = False) -> SafetyStatus:
         """The verdict at ``now`` (s).
 
         Args:
@@ -211,6 +232,9 @@ class PayloadMonitor:
             champ_ok: each robot's CHAMP health, None if never seen.
             champ_stamps: when each champ_ok arrived (s).
             tracking_errors: each robot's tracking error (m), None = no tracker running.
+            node_faults: the supervised nodes missing or silent now (each a STOP naming it).
+            restarts: nodes that restarted since the last update (each a STOP, latched).
+            teleop: a person drives: the tracking errors are not graded.
         """
         cfg = self.config
         g = _Grades()
@@ -267,9 +291,15 @@ class PayloadMonitor:
                             cfg.relative_yaw_slow_deg, cfg.relative_yaw_stop_deg,
                             cfg.hysteresis, " deg")
 
+        for fault in node_faults:
+            g.stop(fault.describe())
+            seen_all = seen_all and fault.kind != "missing"
+        for node in restarts:
+            g.stop("node %s restarted (it starts at zero)" % node)
+
         track = []
         for name, err in zip(self.names, tracking_errors):
-            if err is None:
+            if err is None or teleop:
                 track.append(float("nan"))
             elif not math.isfinite(err):
                 g.stop("tracking error of %s is not finite" % name)
@@ -279,8 +309,15 @@ class PayloadMonitor:
                 g.grade("tracking error of %s" % name, err, cfg.tracking_error_slow,
                         cfg.tracking_error_stop, cfg.hysteresis, " m")
 
-        # STOP latch: once every input has been seen (or always, if configured so).
-        self._ready = self._ready or seen_all
+        # STOP latch: once every input has been seen and stayed STOP-free for ready_settle s
+        # (or always, if configured so).
+        if not self._ready:
+            if seen_all and g.level != SafetyLevel.STOP:
+                if self._settled_since is None:
+                    self._settled_since = now
+                self._ready = now - self._settled_since >= cfg.ready_settle
+            else:
+                self._settled_since = None
         if g.level == SafetyLevel.STOP and not self._latched and (
                 self._ready or cfg.latch_before_ready):
             self._latched = True
@@ -306,6 +343,10 @@ class PayloadMonitor:
                            % (self._latched_at, "; ".join(self._latch_reasons)))
         if g.level == SafetyLevel.STOP or self._latched:
             level = SafetyLevel.STOP
+        elif not self._ready and not cfg.latch_before_ready:
+            level = SafetyLevel.STOP
+            reasons.append("STOP: starting: every input present, settling for %.1f s"
+                           % cfg.ready_settle)
         elif self._slow_active:
             level = SafetyLevel.SLOW
             if g.level < SafetyLevel.SLOW:
@@ -315,8 +356,17 @@ class PayloadMonitor:
         self._last = SafetyStatus(
             stamp=now, level=level, latched=self._latched, raw_level=g.level,
             reasons=tuple(reasons), mount_distance_error=mount_err, payload_pitch=pitch,
-            relative_yaw=rel, pose_age=(ages[0], ages[1]), tracking_error=(track[0], track[1]))
+            relative_yaw=rel, pose_age=(ages[0], ages[1]), tracking_error=(track[0], track[1]),
+            teleop=bool(teleop), ready=self._ready)
         return self._last
+
+    def latch(self, now: float, reason: str) -> None:
+        """Latch a STOP from outside the inputs (e.g. the monitor itself was restarted while the
+        team ran); ``clear`` releases it like any other. The team counts as ready from now."""
+        self._ready = True
+        self._latched = True
+        self._latch_reasons = [reason]
+        self._latched_at = now
 
     def clear(self, now: float) -> Tuple[bool, str]:
         """Release a latched STOP if its cause is gone; (success, message) for the operator.
