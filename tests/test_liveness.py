@@ -45,3 +45,19 @@ def test_unsupervised_nodes_are_ignored_and_timeout_must_be_positive():
     assert len(live.faults(0.0)) == 3
     with pytest.raises(ValueError):
         Liveness(NODES, 0.0)
+
+
+def test_a_closed_connection_is_a_lost_node_until_it_beats_again():
+    live = Liveness(NODES, 0.5)
+    live.connection(NODES[0], False, 0.0)          # never heard: still only missing
+    assert [f.kind for f in live.faults(0.0)][0] == "missing"
+    for n in NODES:
+        live.beat(n, "i1", 1.0)
+    live.connection(NODES[0], True, 1.01)
+    assert live.faults(1.01) == []
+    live.connection(NODES[0], False, 1.02)         # its process died: seen at once
+    faults = live.faults(1.02)
+    assert [(f.node, f.kind) for f in faults] == [(NODES[0], "lost")]
+    assert "died" in faults[0].describe()
+    live.beat(NODES[0], "i2", 1.4)                 # respawned
+    assert live.faults(1.4) == [] and live.take_restarts() == [NODES[0]]

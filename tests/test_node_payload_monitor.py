@@ -51,9 +51,8 @@ class Robots:
                                      queue_size=5) for r in ("go1_a", "go1_b")]
         # each supervised node's heartbeat: [full name, instance, beating]
         self.beats = [["%s/%s" % (root, n), "first", True] for n in BEATING]
-        self.beat_pubs = {ns: rospy.Publisher("%s/%s/heartbeat" % (root, ns), Heartbeat,
-                                              queue_size=5)
-                          for ns in ("go1_a", "go1_b", "team")}
+        self.beat_pubs = {node: rospy.Publisher(node + "/heartbeat", Heartbeat, queue_size=5)
+                          for node, _, _ in self.beats}
         self.champ = [rospy.Publisher("%s/%s/champ_ok" % (root, r), Bool, queue_size=5)
                       for r in ("go1_a", "go1_b")]
         self._stop = threading.Event()
@@ -75,8 +74,7 @@ class Robots:
                     self.champ[i].publish(Bool(self.champ_ok[i]))
             for node, instance, beating in list(self.beats):
                 if beating:
-                    ns = node.rsplit("/", 2)[1]
-                    self.beat_pubs[ns].publish(Heartbeat(node=node, instance=instance))
+                    self.beat_pubs[node].publish(Heartbeat(node=node, instance=instance))
             k += 1
             time.sleep(1.0 / 30.0)
 

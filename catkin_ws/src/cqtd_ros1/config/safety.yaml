@@ -59,13 +59,15 @@ thresholds:
   ready_settle: 2.0
 
 # Liveness of the command chain (cqtd.safety.liveness): each node named here sends
-# cqtd_ros1/Heartbeat on <its namespace>/heartbeat from its own control loop (~20 Hz). A node
-# never heard from holds start-up (STOP, unlatched); one silent longer than `timeout` (killed,
-# hung, starved) is a STOP naming it; a new process instance of a node (respawned) is a STOP
-# too. Either latches until /team/clear_stop.
+# cqtd_ros1/Heartbeat on <node>/heartbeat from its own control loop (~20 Hz). A node never heard
+# from holds start-up (STOP, unlatched). A node whose heartbeat connection closes (its process
+# died: seen within milliseconds), that stays silent longer than `timeout` (hung, starved, its
+# machine gone) or that comes back as a new process (respawned) is a STOP naming it, latched
+# until /team/clear_stop.
 liveness:
-  # s, the oldest heartbeat a live node may have. Default 0.2 (4 beats), range (0, 10].
-  timeout: 0.2
+  # s, the oldest heartbeat a live node may have (catches hung nodes; deaths are seen at once
+  # by the connection). Default 0.5 (10 beats), range (0, 10].
+  timeout: 0.5
   # Node names supervised in each robot's namespace (/go1_a/champ_bridge, ...). Default
   # [champ_bridge, cmd_watchdog, pose_ekf, tracker, cmd_mux]; [] = none.
   robot_nodes: [champ_bridge, cmd_watchdog, pose_ekf, tracker, cmd_mux]

@@ -12,21 +12,36 @@
   <arg name="silent_after" default="-1"/>         <!-- mock fault: CHAMP silent after s (-1 never) -->
   <arg name="pose_dropout_after" default="-1"/>   <!-- mock fault: no absolute pose after s -->
 
+  <!-- Every node of the command chain beats on <ns>/heartbeat (the payload monitor supervises
+       them: a dead node is a coupled STOP naming it) and is respawned: a respawned node starts
+       at zero, and the STOP its restart latched needs /team/clear_stop. -->
   <group ns="$(arg robot)">
-    <node pkg="go1_champ_bridge" type="champ_bridge_node" name="champ_bridge" output="log">
+    <node pkg="go1_champ_bridge" type="champ_bridge_node" name="champ_bridge" output="log"
+          respawn="true" respawn_delay="1">
       <rosparam file="$(find go1_champ_bridge)/config/bridge.yaml" command="load"/>
       <param name="robot" value="$(arg robot)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
     </node>
-    <node pkg="cqtd_ros1" type="pose_ekf_node" name="pose_ekf" output="log">
+    <!-- The last hop: holds CHAMP at zero when the bridge's cmd_vel stops (runs beside CHAMP,
+         independent of the bridge process). -->
+    <node pkg="go1_champ_bridge" type="cmd_watchdog_node" name="cmd_watchdog" output="log"
+          respawn="true" respawn_delay="1">
+      <rosparam file="$(find go1_champ_bridge)/config/watchdog.yaml" command="load"/>
+      <param name="robot" value="$(arg robot)"/>
+      <param name="calibration_dir" value="$(arg calibration_dir)"/>
+    </node>
+    <node pkg="cqtd_ros1" type="pose_ekf_node" name="pose_ekf" output="log"
+          respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/ekf.yaml" command="load"/>
     </node>
-    <node pkg="cqtd_ros1" type="tracker_node" name="tracker" output="log">
+    <node pkg="cqtd_ros1" type="tracker_node" name="tracker" output="log"
+          respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/tracker.yaml" command="load"/>
       <param name="robot_index" value="$(arg robot_index)"/>
       <param name="calibration_file" value="$(arg calibration_dir)/$(arg robot).yaml"/>
     </node>
-    <node pkg="cqtd_ros1" type="cmd_mux_node" name="cmd_mux" output="log">
+    <node pkg="cqtd_ros1" type="cmd_mux_node" name="cmd_mux" output="log"
+          respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/mux.yaml" command="load"/>
     </node>
     <node if="$(arg mock)" pkg="go1_champ_bridge" type="mock_champ_node" name="mock_champ"

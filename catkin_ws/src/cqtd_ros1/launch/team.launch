@@ -10,14 +10,16 @@
   <arg name="trial_id" default=""/>               <!-- "" = trial_<UTC time> -->
 
   <group ns="team">
-    <node pkg="cqtd_ros1" type="team_planner_node" name="team_planner" output="log">
+    <node pkg="cqtd_ros1" type="team_planner_node" name="team_planner" output="log"
+          respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/planner.yaml" command="load"/>
       <param name="planner" value="$(arg planner)"/>
       <param name="map_file" value="$(arg map_file)"/>
       <param name="map_topic" value="$(arg map_topic)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
     </node>
-    <node pkg="cqtd_ros1" type="payload_monitor_node" name="payload_monitor" output="log">
+    <node pkg="cqtd_ros1" type="payload_monitor_node" name="payload_monitor" output="log"
+          respawn="true" respawn_delay="1" clear_params="true">
       <rosparam file="$(find cqtd_ros1)/config/safety.yaml" command="load"/>
       <param name="map_file" value="$(arg map_file)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
@@ -25,7 +27,8 @@
     <!-- teleop.yaml holds sections named after the nodes (team_teleop, teleop_keyboard): loaded
          here in /team they become those nodes' private params. -->
     <rosparam file="$(find cqtd_ros1)/config/teleop.yaml" command="load"/>
-    <node pkg="cqtd_ros1" type="team_teleop_node" name="team_teleop" output="log"/>
+    <node pkg="cqtd_ros1" type="team_teleop_node" name="team_teleop" output="log"
+          respawn="true" respawn_delay="1"/>
     <node if="$(arg record)" pkg="cqtd_ros1" type="trial_logger_node" name="trial_logger"
           output="log">
       <param name="log_dir" value="$(arg log_dir)"/>

@@ -2,9 +2,11 @@
 
 A supervised node creates one ``Heartbeat`` and calls ``beat()`` from its own control loop (the
 timer or loop that produces its output), never from a helper thread: a node whose loop hangs
-then goes silent like a dead one. ``beat`` publishes ``cqtd_ros1/Heartbeat`` on
-``<node namespace>/heartbeat`` at most ``rate`` times a second, so a 30-50 Hz loop costs a
-20 Hz topic. The payload monitor subscribes to every robot's ``heartbeat`` and its own.
+then goes silent like a dead one. ``beat`` publishes ``cqtd_ros1/Heartbeat`` on the node's
+private ``~heartbeat`` topic (``/go1_a/tracker/heartbeat``) at most ``rate`` times a second, so a
+30-50 Hz loop costs a 20 Hz topic. The payload monitor subscribes to each supervised node's
+topic: when a node's process dies, the operating system closes that connection at once and the
+monitor sees the loss within milliseconds; a hung node is caught by the beats' age.
 """
 
 import os
@@ -32,7 +34,7 @@ class Heartbeat:
         self.node = rospy.get_name()
         self.instance = instance_id()
         self._last = None
-        self._pub = rospy.Publisher("heartbeat", HeartbeatMsg, queue_size=5)
+        self._pub = rospy.Publisher("~heartbeat", HeartbeatMsg, queue_size=5)
 
     def beat(self) -> None:
         """Send a beat unless one went out less than a period ago."""

@@ -142,14 +142,11 @@ def _drive(task, report: MissionReport, timeout_s: float, verbose: bool) -> None
         print("mission: goal (%.2f, %.2f) sent through /team/transport" % task.goal[:2],
               flush=True)
     client.send_goal(goal)
-    finished = client.wait_for_result(rospy.Duration(timeout_s))
-    if not finished:
-        client.cancel_goal()
-        report.message = "no result within %.0f s" % timeout_s
-    else:
-        res = client.get_result()
-        report.success = bool(res.success)
-        report.message = res.message
+    outcome = wait_for_outcome(client, "/team/transport", timeout_s)
+    res = outcome.result
+    report.message = outcome.message
+    if res is not None:
+        report.success = bool(res.success) and outcome.state == "SUCCEEDED"
         report.duration_s = res.duration
         report.path_length_m = res.path_length
         report.max_mount_error_fused_m = res.max_mount_distance_error
@@ -160,6 +157,60 @@ def _drive(task, report: MissionReport, timeout_s: float, verbose: bool) -> None
     report.driven_xy = np.array(driven) if driven else None
     for s in subs:
         s.unregister()
+
+
+@dataclass
+class GoalOutcome:
+    """How a transport goal ended, as its client saw it.
+
+    Attributes:
+        state: the terminal actionlib state's name (SUCCEEDED, ABORTED, PREEMPTED, LOST, ...),
+            or "SERVER_LOST" / "TIMEOUT" when the client gave up waiting.
+        message: the server's result text, or why the client gave up.
+        result: the TransportResult, None without one.
+    """
+
+    state: str
+    message: str
+    result: object = None
+
+
+def wait_for_outcome(client, action_ns: str, timeout_s: float,
+                     server_timeout_s: float = 2.0) -> GoalOutcome:
+    """Wait for the goal sent through ``client`` (a SimpleActionClient on ``action_ns``) to end.
+
+    Every way a goal can end reaches the caller: a result, a goal the (respawned) server no
+    longer knows (LOST), a server whose status stopped for ``server_timeout_s`` (it died: the
+    goal is cancelled and reported SERVER_LOST), or no end within ``timeout_s`` (cancelled,
+    TIMEOUT).
+    """
+    import rospy
+    from actionlib_msgs.msg import GoalStatus, GoalStatusArray
+
+    names = {v: k for k, v in vars(GoalStatus).items() if k.isupper() and isinstance(v, int)}
+    heard = {"t": time.monotonic()}
+    sub = rospy.Subscriber(action_ns + "/status", GoalStatusArray,
+                           lambda _m: heard.update(t=time.monotonic()), queue_size=5)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while True:
+            if client.wait_for_result(rospy.Duration(0.2)):
+                state = client.get_state()
+                res = client.get_result()
+                text = getattr(res, "message", "") or client.get_goal_status_text()
+                if state == GoalStatus.LOST:
+                    text = "goal lost: the transport server no longer knows it (restarted?)"
+                return GoalOutcome(names.get(state, str(state)), text, res)
+            now = time.monotonic()
+            if now - heard["t"] > server_timeout_s:
+                client.cancel_goal()
+                return GoalOutcome("SERVER_LOST", "the transport server went silent for %.1f s "
+                                   "(team_planner died?)" % (now - heard["t"]))
+            if now > deadline:
+                client.cancel_goal()
+                return GoalOutcome("TIMEOUT", "no result within %.0f s" % timeout_s)
+    finally:
+        sub.unregister()
 
 
 def main(argv: Optional[List[str]] = None) -> int:

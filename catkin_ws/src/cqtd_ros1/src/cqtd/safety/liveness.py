@@ -5,7 +5,10 @@ planner) sends a heartbeat from its own control loop (``cqtd_ros1.heartbeat``). 
 keeps, per expected node, when its last beat arrived and which process instance sent it:
 
 * a node never heard from is *missing* (start-up: the team is not ready),
-* a node whose last beat is older than ``timeout`` is *silent* (it died, hangs or starves),
+* a node whose heartbeat connection closed is *lost*: its process died (the operating system
+  closes a killed process's sockets at once, so a SIGKILL is seen within milliseconds),
+* a node whose last beat is older than ``timeout`` is *silent* (it hangs or starves, or its
+  machine went away without closing the connection),
 * a beat from a new instance means the node *restarted* (it was respawned: it starts at zero).
   A restart is an event, not a state: ``take_restarts`` hands each one over once, and the
   monitor latches a STOP for it (the team moves again after an operator's ``clear_stop``).
@@ -25,7 +28,7 @@ from cqtd.config import StrictModel
 class LivenessConfig(StrictModel):
     """Which nodes the payload monitor supervises (config/safety.yaml ``liveness``)."""
 
-    timeout: float = Field(0.2, gt=0.0, le=10.0,
+    timeout: float = Field(0.5, gt=0.0, le=10.0,
                            description="s, a heartbeat older than this: the node is silent")
     robot_nodes: List[str] = Field(
         ["champ_bridge", "cmd_watchdog", "pose_ekf", "tracker", "cmd_mux"],
@@ -40,7 +43,8 @@ class NodeFault:
 
     Attributes:
         node: its full name.
-        kind: "missing" (never heard) or "silent" (beats stopped).
+        kind: "missing" (never heard), "lost" (its connection closed) or "silent" (beats
+            stopped).
         age: s since its last beat (inf if never).
     """
 
@@ -51,6 +55,8 @@ class NodeFault:
     def describe(self) -> str:
         if self.kind == "missing":
             return "node %s not running (no heartbeat yet)" % self.node
+        if self.kind == "lost":
+            return "node %s died (its heartbeat connection closed)" % self.node
         return "node %s silent for %.2f s (died or hangs)" % (self.node, self.age)
 
 
@@ -69,6 +75,7 @@ class Liveness:
         self.timeout = float(timeout)
         self._last: Dict[str, Tuple[float, str]] = {}
         self._restarts: List[str] = []
+        self._lost: Dict[str, float] = {}
 
     def beat(self, node: str, instance: str, now: float) -> bool:
         """Record a heartbeat received at ``now``; True if it is a new instance of a node that
@@ -77,10 +84,17 @@ class Liveness:
             return False
         prev = self._last.get(node)
         self._last[node] = (float(now), instance)
+        self._lost.pop(node, None)
         if prev is not None and prev[1] != instance:
             self._restarts.append(node)
             return True
         return False
+
+    def connection(self, node: str, connected: bool, now: float) -> None:
+        """The state of the heartbeat connection from ``node`` at ``now``: a node that was
+        heard and is no longer connected is lost until it beats again (a respawn)."""
+        if node in self._last and not connected and node not in self._lost:
+            self._lost[node] = float(now)
 
     def take_restarts(self) -> List[str]:
         """The nodes that restarted since the last call (each restart reported once)."""
@@ -95,12 +109,14 @@ class Liveness:
         return all(n in self._last for n in self.nodes)
 
     def faults(self, now: float) -> List[NodeFault]:
-        """The supervised nodes that are missing or silent at ``now`` (s)."""
+        """The supervised nodes that are missing, lost or silent at ``now`` (s)."""
         out = []
         for node in self.nodes:
             last: Optional[Tuple[float, str]] = self._last.get(node)
             if last is None:
                 out.append(NodeFault(node, "missing", float("inf")))
+            elif node in self._lost:
+                out.append(NodeFault(node, "lost", now - last[0]))
             elif now - last[0] > self.timeout:
                 out.append(NodeFault(node, "silent", now - last[0]))
         return out
