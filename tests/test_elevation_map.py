@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from cqtd.terrain.elevation_map import ElevationMap, MapError
+from cqtd.terrain.elevation_map import MAX_ABS_HEIGHT_M, ElevationMap, MapError, check_heights
 
 from team_maps import build_map, cell_centres
 
@@ -277,3 +277,52 @@ def test_bad_origin(origin):
 def test_map_is_read_only(plane_map):
     with pytest.raises(ValueError):
         plane_map.elevation[0, 0] = 1.0
+
+
+# ------------------------------------------------------------------ physical range
+@pytest.mark.parametrize("value", [1e30, -1e30, 3e38, 1e39, 10000.5, -20000.0])
+def test_heights_outside_the_physical_range_are_a_map_error(value):
+    elev = np.zeros((4, 5))
+    elev[2, 3] = value
+    elev[3, 1] = value
+    with pytest.raises(MapError) as err:
+        ElevationMap(elev, 0.1, (0.0, 0.0))
+    text = str(err.value)
+    assert "2 of 20 cells" in text and "|h| <= %g m" % MAX_ABS_HEIGHT_M in text
+    expected = np.float32(value) if abs(value) < 3.4e38 else np.inf   # past float32: inf
+    assert ("e.g. %g at cell [2, 3]" % expected) in text
+
+
+def test_heights_at_the_limit_and_unknown_cells_are_accepted():
+    elev = np.array([[MAX_ABS_HEIGHT_M, -MAX_ABS_HEIGHT_M], [np.nan, 0.0]])
+    emap = ElevationMap(elev, 0.1, (0.0, 0.0))
+    assert np.isnan(emap.elevation[1, 0]) and emap.elevation[0, 0] == MAX_ABS_HEIGHT_M
+
+
+def test_check_heights_takes_its_own_limit():
+    check_heights(np.array([np.nan, 4.0, -4.0]), limit_m=4.0)
+    with pytest.raises(MapError, match="1 of 3 cells"):
+        check_heights(np.array([np.nan, 4.5, -4.0]), limit_m=4.0)
+
+
+def test_non_numeric_elevation_is_a_map_error():
+    with pytest.raises(MapError, match="array of numbers"):
+        ElevationMap([["a", "b"], ["c", "d"]], 0.1, (0.0, 0.0))
+
+
+def test_grid_map_layer_checks():
+    with pytest.raises(MapError, match="has 0 values, expected rows x cols = 3 x 2 = 6"):
+        ElevationMap.from_grid_map([], (3, 2), 1.0, (0.0, 0.0))
+    with pytest.raises(MapError, match="at least 2 x 2"):
+        ElevationMap.from_grid_map([0.0, 1.0], (2, 1), 1.0, (0.0, 0.0))
+    with pytest.raises(MapError, match="outside the physical range"):
+        ElevationMap.from_grid_map([0.0] * 5 + [1e30], (3, 2), 1.0, (0.0, 0.0))
+
+
+def test_grid_map_start_index_past_the_size_wraps():
+    data = np.arange(6, dtype=np.float32)
+    a = ElevationMap.from_grid_map(data, (3, 2), 1.0, (0.0, 0.0), start_index=(1, 1))
+    b = ElevationMap.from_grid_map(data, (3, 2), 1.0, (0.0, 0.0), start_index=(4, 3))
+    assert np.array_equal(a.elevation, b.elevation)
+    c = ElevationMap.from_grid_map(data, (3, 2), 1.0, (0.0, 0.0))
+    assert not np.array_equal(a.elevation, c.elevation)

@@ -4,6 +4,11 @@
 ``(origin[0] + ix * resolution, origin[1] + iy * resolution)`` in the ``map`` frame (m);
 NaN marks an unknown cell. The map covers the cells' squares: x from
 ``origin[0] - res/2`` to ``origin[0] + (nx - 1/2) res``, and the same for y.
+
+Every known height is finite and within ``MAX_ABS_HEIGHT_M`` of the frame's zero: a value
+outside it is garbage (an uninitialised buffer, a sentinel such as 1e30 or inf), not terrain,
+and the planners' float32 and torch arithmetic is not safe on it (a map of 1e30 walls killed
+the diffusion planner's process with SIGSEGV inside ``torch.autograd.grad``).
 """
 
 from dataclasses import dataclass
@@ -12,8 +17,30 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 
 
+#: m: the largest |height| a map may hold (the deepest and highest terrain on Earth lie within
+#: 11 km of sea level; a map frame's zero is near the robots). NaN, not a sentinel, marks an
+#: unknown cell.
+MAX_ABS_HEIGHT_M = 1.0e4
+
+
 class MapError(ValueError):
-    """A malformed elevation map (shape, resolution, origin, layout)."""
+    """A malformed elevation map (shape, resolution, origin, layout, heights)."""
+
+
+def check_heights(elevation: np.ndarray, limit_m: float = MAX_ABS_HEIGHT_M) -> None:
+    """Raise ``MapError`` unless every value of ``elevation`` (any shape, m) is NaN (unknown) or
+    finite with |h| <= ``limit_m``; the message gives how many cells are bad and the first one
+    (row-major order) with its value."""
+    elev = np.asarray(elevation)
+    with np.errstate(invalid="ignore"):
+        bad = np.abs(elev) > limit_m   # NaN compares False: unknown is allowed; inf is bad
+    n_bad = int(np.count_nonzero(bad))
+    if n_bad:
+        first = np.unravel_index(int(np.argmax(bad)), elev.shape)
+        raise MapError("elevation has %d of %d cells outside the physical range |h| <= %g m "
+                       "(e.g. %g at cell %s); unknown cells must be NaN"
+                       % (n_bad, elev.size, limit_m, float(elev[first]),
+                          list(int(i) for i in first)))
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
@@ -21,7 +48,7 @@ class ElevationMap:
     """An elevation grid in the map frame.
 
     Attributes:
-        elevation: float32 [ny, nx], metres, NaN = unknown.
+        elevation: float32 [ny, nx], metres, NaN = unknown, else |h| <= ``MAX_ABS_HEIGHT_M``.
         resolution: metres per cell, > 0.
         origin: float64 [2], map-frame (x, y) of the centre of cell [0, 0], metres.
     """
@@ -31,12 +58,15 @@ class ElevationMap:
     origin: np.ndarray
 
     def __post_init__(self) -> None:
-        elev = np.asarray(self.elevation, dtype=np.float32)
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):  # out of float32: inf, caught below
+                elev = np.asarray(self.elevation, dtype=np.float32)
+        except (TypeError, ValueError) as err:
+            raise MapError("elevation must be an array of numbers: %s" % err) from err
         if elev.ndim != 2 or elev.shape[0] < 2 or elev.shape[1] < 2:
             raise MapError("elevation must be a 2-D array of at least 2 x 2 cells, got shape %s"
                            % (np.shape(self.elevation),))
-        if np.isinf(elev).any():
-            raise MapError("elevation holds infinite values (use NaN for unknown cells)")
+        check_heights(elev)
         try:
             res = float(self.resolution)
         except (TypeError, ValueError) as err:
@@ -226,15 +256,23 @@ class ElevationMap:
             center: map-frame (x, y) of the grid map's centre (``info.pose.position``), m.
         """
         rows, cols = int(size[0]), int(size[1])
-        flat = np.asarray(data, dtype=np.float32).reshape(-1)
-        if rows < 2 or cols < 2 or flat.size != rows * cols:
-            raise MapError("grid map layer has %d values, expected rows x cols = %d x %d"
-                           % (flat.size, rows, cols))
+        if rows < 2 or cols < 2:
+            raise MapError("grid map of %d x %d cells: at least 2 x 2 needed" % (rows, cols))
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):  # out of float32: inf, rejected
+                flat = np.asarray(data, dtype=np.float32).reshape(-1)
+        except (TypeError, ValueError) as err:
+            raise MapError("grid map layer is not an array of numbers: %s" % err) from err
+        if flat.size != rows * cols:
+            raise MapError("grid map layer has %d values, expected rows x cols = %d x %d = %d"
+                           % (flat.size, rows, cols, rows * cols))
         if row_major:
             mat = flat.reshape(rows, cols)
         else:
             mat = flat.reshape(cols, rows).T
-        mat = np.roll(mat, shift=(-int(start_index[0]), -int(start_index[1])), axis=(0, 1))
+        shift = (-(int(start_index[0]) % rows), -(int(start_index[1]) % cols))
+        if shift != (0, 0):   # a copy of the whole layer: only when the buffer has wrapped
+            mat = np.roll(mat, shift=shift, axis=(0, 1))
         elevation = mat[::-1, ::-1].T  # [iy, ix] with ix along +x, iy along +y
         res = float(resolution)
         origin = (center[0] - 0.5 * rows * res + 0.5 * res,
