@@ -1,4 +1,4 @@
-"""cqtd.command.watchdog: quiet while the bridge lives, ramp to zero when it dies, zero before it."""
+"""cqtd.command.watchdog: quiet while the bridge lives, a ramp to zero when it dies, zero before."""
 
 from pathlib import Path
 

@@ -241,7 +241,7 @@ class StampGate:
         return StampCheck(StampVerdict.ACCEPTED, offset, "", lead)
 
     def recent_jump(self, now: float, window: float) -> str:
-        """The last stamp jump's reason if it was received within ``window`` s of ``now``, else ''."""
+        """The last stamp jump's reason if received within ``window`` s of ``now``, else ''."""
         if self.last_jump_at is None or abs(now - self.last_jump_at) > window:
             return ""
         return self.last_jump_reason
