@@ -1,6 +1,8 @@
-"""champ_bridge_node against a real roscore: forwards and ramps, watchdog, champ_ok, NaN, shutdown."""
+"""champ_bridge_node against a real roscore: forwards and ramps, watchdog, champ_ok, NaN, stamp
+jumps, shutdown."""
 
 import math
+import re
 import threading
 import time
 from pathlib import Path
@@ -8,6 +10,7 @@ from pathlib import Path
 import pytest
 import rospy
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu
@@ -176,4 +179,69 @@ def test_bad_params_stop_the_node(ros_master, bad):
         node.wait(20.0)
         assert node.returncode != 0
     finally:
+        ros_master.stop_node(node)
+
+
+def test_one_stamp_jump_is_dropped_and_named_and_the_stream_keeps_flowing(ros_master):
+    # SPEC 9, any clock may jump: one odom/raw message stamped 10 s ahead must cost that one
+    # message, not the 10 s of real ones behind it (nor a false "CHAMP silent")
+    ns = "/t_bridge_jump/go1_a"
+    name = ns + "/champ_bridge_node"
+    ok = Recorder(ns + "/champ_ok", Bool)
+    relayed = Recorder(ns + "/sensors/odom", Odometry)
+    diag = Recorder("/diagnostics", DiagnosticArray)
+    node = start_bridge(ros_master, ns)
+    count = [0]
+
+    def numbered():
+        m = stamped(Odometry)()
+        m.child_frame_id = "real %d" % count[0]
+        count[0] += 1
+        return m
+
+    odom = imu = None
+    try:
+        wait_for(lambda: ok.last is not None, 15.0, "champ_ok")
+        odom = RatePublisher(ns + "/odom/raw", Odometry, numbered)
+        imu = RatePublisher(ns + "/imu/data", Imu, stamped(Imu))
+        wait_for(lambda: ok.last.data is True, 5.0, "champ_ok true")
+        t_ok = time.monotonic()
+        jumper = rospy.Publisher(ns + "/odom/raw", Odometry, queue_size=1)
+        wait_for(lambda: jumper.get_num_connections() > 0, 5.0, "connection")
+        n_before = count[0]
+        jump = Odometry()
+        jump.header.stamp = rospy.Time.now() + rospy.Duration(10.0)
+        jump.child_frame_id = "jump"
+        jumper.publish(jump)
+        wait_for(lambda: count[0] >= n_before + 50, 5.0, "1 s more of odom/raw")
+        n_after = count[0]
+        wait_for(lambda: "real %d" % (n_after - 1) in
+                 {m.child_frame_id for _, m in relayed.msgs}, 2.0, "the relay catching up")
+        frames = [m.child_frame_id for _, m in relayed.msgs]
+        assert "jump" not in frames
+        # every real message around the jump was relayed: no gap
+        assert {"real %d" % k for k in range(n_before, n_after)} <= set(frames)
+        stamps = [m.header.stamp.to_sec() for _, m in relayed.msgs
+                  if int(m.child_frame_id.split()[1]) >= n_before - 5]
+        assert max(b - a for a, b in zip(stamps, stamps[1:])) < 0.1
+        assert all(m.data for m in ok.since(t_ok))          # champ_ok never turned false
+
+        def jump_status():
+            for s in (s for _, arr in diag.msgs for s in arr.status if s.name == name):
+                if any(kv.key == "count dropped odom/raw (stamp jump)" for kv in s.values):
+                    return s
+            return None
+
+        wait_for(lambda: jump_status() is not None, 5.0, "diagnostics counting the stamp jump")
+        s = jump_status()
+        counts = {kv.key: kv.value for kv in s.values}
+        assert counts["count dropped odom/raw (stamp jump)"] == "1"
+        assert "count dropped odom/raw (out of order)" not in counts
+        assert s.level == s.WARN
+        assert re.fullmatch(r"odom/raw stamp (9\.99|10\.00) s ahead of the receive time: "
+                            r"dropped \(clock jump\?\)", s.message), s.message
+    finally:
+        for pub in (odom, imu):
+            if pub is not None:
+                pub.stop()
         ros_master.stop_node(node)
