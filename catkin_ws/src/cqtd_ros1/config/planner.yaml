@@ -33,3 +33,10 @@ pose_timeout: 0.3         # s: older fused poses hold the clock; default 0.3, ra
 safety_timeout: 0.3       # s: a /team/safety older than this counts as STOP; default 0.3
 wait_for_inputs: 10.0     # s a new goal waits for a map, both robots' poses and a team not STOPped
                           # (start-up settling); default 10, range [0, 60]
+# The planner runs in a worker process (cqtd.planning.worker): a segfault or an overrun costs one
+# plan, never the node. Its niceness (0 = the node's priority, 19 = lowest: the control loops
+# keep the CPU while it plans); default 10, range [0, 19].
+worker_nice: 10
+# s past a call's time budget before the worker is killed and the plan reported failed (a fresh
+# worker loads the model in the background); default 1.0, range (0, 30].
+kill_grace: 1.0

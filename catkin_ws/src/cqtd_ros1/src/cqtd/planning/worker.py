@@ -25,11 +25,13 @@ time to send the map once, ~10 ms for 2000 x 2000 cells):
 The worker dies with its parent, SIGKILL included: ``PR_SET_PDEATHSIG`` (Linux, when the worker
 is started from the main thread: the kernel ties the signal to the starting thread), a thread
 that polls the parent's pid every ``PARENT_POLL_S``, and the end of its pipe while it waits.
-It ignores SIGINT (a terminal's Ctrl-C is its parent's to act on). Note that ``spawn``
-re-imports the caller's ``__main__`` module in the worker under the name ``__mp_main__``: a
-script's work belongs under ``if __name__ == "__main__"``.
+It ignores SIGINT (a terminal's Ctrl-C is its parent's to act on). A caller started as a
+script (a ROS node) is not re-run in the worker (see ``_main_script_hidden``); a caller started
+as a module (``python -m``) is re-imported there as ``__mp_main__``, as ``spawn`` does: its work
+belongs under ``if __name__ == "__main__"``.
 """
 
+import contextlib
 import ctypes
 import math
 import multiprocessing
@@ -41,7 +43,7 @@ import threading
 import time
 import traceback
 from dataclasses import replace
-from typing import Any, Callable, Dict, Optional, Tuple
+from typing import Any, Callable, Dict, Iterator, Optional, Tuple
 
 from cqtd.calibration import TeamGeometry
 from cqtd.io.task_file import Task
@@ -176,6 +178,28 @@ def _rebuild_error(module: str, qualname: str, message: str) -> BaseException:
     return PlannerWorkerError(message)
 
 
+@contextlib.contextmanager
+def _main_script_hidden() -> Iterator[None]:
+    """Start a ``spawn`` child without re-running the caller's main *script* in it.
+
+    ``spawn`` re-executes ``__main__`` from its file in the child when the caller was started as
+    a script (a ROS node). The worker needs nothing from it (its target and factory live in
+    importable modules), and re-running a node script there costs its imports and can fail: a
+    catkin devel space puts the package's src folder first on sys.path after the parent's first
+    import, so the child finds ``cqtd_ros1`` without its generated ``msg``. Without a
+    ``__file__`` on the main module, spawn skips that step (multiprocessing.spawn.
+    get_preparation_data); it is put back at once."""
+    main = sys.modules.get("__main__")
+    hide = main is not None and getattr(main, "__spec__", None) is None \
+        and "__file__" in vars(main)
+    saved = vars(main).pop("__file__") if hide else None
+    try:
+        yield
+    finally:
+        if hide:
+            main.__file__ = saved  # type: ignore[union-attr]
+
+
 class _Worker:
     """One started worker process and the caller's end of its pipe."""
 
@@ -185,7 +209,8 @@ class _Worker:
         main = threading.current_thread() is threading.main_thread()
         self.process = ctx.Process(target=_worker_main, name="planner-worker", daemon=True,
                                    args=(child, factory, geometry, nice, os.getpid(), main))
-        self.process.start()
+        with _main_script_hidden():
+            self.process.start()
         child.close()   # the worker holds the only other end: its death is EOF here
         self.name: Optional[str] = None   # the planner's name, once ready
         self.error: Optional[Tuple[str, str, str, str]] = None  # its start-up failure
