@@ -186,3 +186,19 @@ def test_shipped_bridge_yaml_matches_the_model_defaults():
     from pathlib import Path
     path = Path(__file__).resolve().parents[1] / "catkin_ws/src/go1_champ_bridge/config/bridge.yaml"
     assert BridgeConfig.model_validate(yaml.safe_load(path.read_text())) == BridgeConfig()
+
+
+def test_champ_whose_odometry_connection_closes_is_gone_at_once():
+    from cqtd.command.bridge import ChampHealth
+
+    h = ChampHealth(0.5, require_imu=False)
+    h.connection(False)
+    h.odom_received(1.0)
+    h.connection(True)
+    assert h.ok(1.01)
+    h.connection(False)             # CHAMP's process died: not ok before the timeout
+    assert not h.ok(1.02) and h.gone
+    h.connection(True)
+    assert not h.ok(1.03)           # connected again, but nothing heard yet
+    h.odom_received(1.5)
+    assert h.ok(1.5) and not h.gone

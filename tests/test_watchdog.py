@@ -164,3 +164,24 @@ def test_default_worst_case_meets_the_safety_contract():
             break
         t += DT
     assert t < 0.8
+
+
+def test_a_closed_bridge_connection_starts_the_ramp_at_once():
+    from cqtd.command.watchdog import CommandWatchdog, WatchdogConfig, WatchdogMode
+
+    wd = CommandWatchdog(WatchdogConfig(bridge_timeout=0.2), [0.5, 0.25, 0.5], [1.0, 1.0, 1.0],
+                         0.0)
+    wd.bridge_connection(True)
+    wd.bridge_command(1.0, (0.4, 0.0, 0.0))
+    assert wd.update(1.0) is None and wd.mode is WatchdogMode.QUIET
+    wd.bridge_connection(False)                  # its process died: no 0.2 s wait
+    out = wd.update(1.02)
+    assert wd.mode is WatchdogMode.RAMP_DOWN and abs(out[0] - 0.38) < 1e-9
+    wd.bridge_connection(True)                   # respawned: quiet again with its first command
+    wd.bridge_command(1.5, (0.0, 0.0, 0.0))
+    assert wd.update(1.5) is None and wd.mode is WatchdogMode.QUIET
+    # a watchdog that never saw the bridge connected waits for silence, as before
+    wd2 = CommandWatchdog(WatchdogConfig(bridge_timeout=0.2), [0.5, 0.25, 0.5], [1.0] * 3, 0.0)
+    wd2.bridge_command(1.0, (0.4, 0.0, 0.0))
+    wd2.bridge_connection(False)
+    assert wd2.update(1.02) is None

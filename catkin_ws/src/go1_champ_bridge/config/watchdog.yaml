@@ -5,8 +5,9 @@
 # Loaded into the node's private namespace; parsed by cqtd.command.watchdog.WatchdogConfig
 # (strict: an unknown key, a wrong type or an out-of-range value stops the node at start-up).
 # Velocity and acceleration limits (the ramp's slope) come from the robot's calibration file.
-# Worst case from the bridge's death to CHAMP's input below 0.05 m/s, from 0.5 m/s at 1 m/s^2:
-# bridge_timeout + 0.45 s + 1 / rate = 0.67 s with the defaults (SPEC 9 asks 0.8 s).
+# From the bridge's death (its heartbeat connection closes) to CHAMP's input below 0.05 m/s, from
+# 0.5 m/s at 1 m/s^2: 0.45 s + 2 / rate = 0.49 s; a hung bridge (connection up, no cmd_vel) adds
+# bridge_timeout (SPEC 9 asks 0.8 s).
 
 # Rate of cmd_vel while the bridge is silent (the ramp's step), and of the silence check, Hz;
 # default 50, range [5, 500].
@@ -25,3 +26,8 @@ calibration_dir: ""
 # Calibration file name without .yaml; '' (default) = the last component of the node's
 # namespace (go1_a, go1_b).
 robot: ""
+
+# The bridge's node name in this namespace: the watchdog subscribes to <bridge_node>/heartbeat
+# and takes the connection's closing as the bridge's death (at once, no bridge_timeout wait).
+# Default champ_bridge.
+bridge_node: champ_bridge

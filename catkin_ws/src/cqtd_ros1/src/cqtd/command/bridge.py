@@ -140,16 +140,28 @@ class CommandBridge:
 
 
 class ChampHealth:
-    """Whether CHAMP is alive: its odometry (and IMU) arrived within ``timeout`` s."""
+    """Whether CHAMP is alive: its odometry (and IMU) arrived within ``timeout`` s, and the
+    connection its odometry came over has not closed since (``connection``: a CHAMP process
+    that dies closes it at once, so its death is seen without waiting for the timeout)."""
 
     def __init__(self, timeout: float, require_imu: bool = True):
         self.timeout = float(timeout)
         self.require_imu = bool(require_imu)
         self.last_odom: Optional[float] = None
         self.last_imu: Optional[float] = None
+        self.gone = False
+        self._connected = False
+
+    def connection(self, connected: bool) -> None:
+        """Whether odom/raw's publisher is connected now; one that was and no longer is: gone
+        (until its next message)."""
+        if self._connected and not connected and self.last_odom is not None:
+            self.gone = True
+        self._connected = bool(connected)
 
     def odom_received(self, now: float) -> None:
         self.last_odom = float(now)
+        self.gone = False
 
     def imu_received(self, now: float) -> None:
         self.last_imu = float(now)
@@ -159,8 +171,9 @@ class ChampHealth:
         return last is not None and abs(now - last) <= self.timeout
 
     def ok(self, now: float) -> bool:
-        """True while odom/raw (and imu/data if required) are no older than the timeout."""
-        return self._fresh(self.last_odom, now) and (not self.require_imu
+        """True while odom/raw (and imu/data if required) are no older than the timeout and
+        odom/raw's publisher has not disconnected since."""
+        return not self.gone and self._fresh(self.last_odom, now) and (not self.require_imu
                                                      or self._fresh(self.last_imu, now))
 
     def age(self, last: Optional[float], now: float) -> float:

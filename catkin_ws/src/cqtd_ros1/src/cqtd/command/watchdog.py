@@ -8,6 +8,9 @@ cmd_watchdog_node, a separate process beside CHAMP that listens to the same ``cm
 
 * while the bridge's cmd_vel keeps arriving (the last one no older than ``bridge_timeout``) it
   sends nothing: it never fights a live bridge;
+* the bridge's death is seen at once when the node reports that the bridge's heartbeat
+  connection closed (``bridge_connection``: the OS closes a killed process's sockets); silence
+  for ``bridge_timeout`` covers a bridge that hangs;
 * when the bridge falls silent, it ramps the bridge's last command (clamped into the velocity
   limits) down to zero per axis by at most a_max * dt (the robot calibration's acceleration
   limits, as the bridge ramps), then holds exactly zero, until the bridge is heard again;
@@ -15,8 +18,11 @@ cmd_watchdog_node, a separate process beside CHAMP that listens to the same ``cm
   first ``bridge_timeout`` from its start in which its subscription connects: a watchdog
   restarted beside a live bridge does not interleave zeros with the bridge's commands.
 
-Worst case from the bridge's death to CHAMP's input below v: bridge_timeout + (v_max - v) / a_max
-+ 1 / rate (0.2 + 0.45 + 0.02 s for 0.5 m/s at 1 m/s^2 down to 0.05 m/s: SPEC 9 asks 0.8 s).
+Worst case from the bridge's death to CHAMP's input below v: (v_max - v) / a_max + 2 / rate
+(0.45 + 0.04 s for 0.5 m/s at 1 m/s^2 down to 0.05 m/s; SPEC 9 asks 0.8 s) when the death closes
+its connection, bridge_timeout more for a hung bridge. Starting at once also matters for the
+payload: the other robot is stopped by the team's STOP within ~0.1 s of the death, and both
+ramp at the same limits, so the gap between the two ramps' starts is what stretches the payload.
 Times are arguments (s, one clock: the node's ROS time); a clock jump back by more than
 ``bridge_timeout`` makes the bridge's last message of unknown age: it counts as silent.
 """
@@ -45,6 +51,9 @@ class WatchdogConfig(StrictModel):
                                                  "limits); '' = the shipped one")
     robot: str = Field("", description="calibration file name (<robot>.yaml); '' = the last "
                                        "component of the node's namespace")
+    bridge_node: str = Field("champ_bridge", min_length=1,
+                             description="the bridge's node name in this namespace: its "
+                                         "<bridge_node>/heartbeat connection tells its death")
 
 
 class WatchdogMode(enum.Enum):
@@ -80,13 +89,23 @@ class CommandWatchdog:
         self.output = np.zeros(3)                 # what CHAMP holds as far as we know
         self.last_heard: Optional[float] = None   # receive time of the bridge's last cmd_vel
         self.last_command = np.zeros(3)
+        self.gone = False            # the bridge's connection closed since its last message
+        self._connected = False
         self._last_now: Optional[float] = None
 
     def bridge_command(self, now: float, command: Sequence[float]) -> None:
         """The bridge's cmd_vel (v_x m/s, v_y m/s, omega rad/s; finite) arrived at ``now`` (s)."""
         self.last_heard = float(now)
+        self.gone = False
         self.last_command = scale_into_limits(np.asarray(command, dtype=np.float64).reshape(3),
                                               self.vmax)
+
+    def bridge_connection(self, connected: bool) -> None:
+        """Whether the bridge's heartbeat connection is up now: a bridge that was connected and
+        no longer is has died (it counts as silent until its next cmd_vel)."""
+        if self._connected and not connected and self.last_heard is not None:
+            self.gone = True
+        self._connected = bool(connected)
 
     def bridge_age(self, now: float) -> Optional[float]:
         """Seconds since the bridge's last cmd_vel (None if never heard)."""
@@ -96,7 +115,7 @@ class CommandWatchdog:
         """The bridge's last cmd_vel is no older than ``bridge_timeout`` (and not from a clock
         that has since jumped back by more than that)."""
         age = self.bridge_age(now)
-        return age is not None and abs(age) <= self.cfg.bridge_timeout
+        return not self.gone and age is not None and abs(age) <= self.cfg.bridge_timeout
 
     def update(self, now: float) -> Optional[np.ndarray]:
         """The twist [3] (v_x, v_y, omega) to send CHAMP at ``now`` (s), or None: send nothing."""
