@@ -4,11 +4,18 @@
 #   make py38    the Python 3.8 check only
 #   make demo    the simulated two-robot mission through the ROS graph, writing into $(OUT)
 #   make plan-demo  plan and check one transport offline (no ROS), writing into $(OUT)
+#   make chaos   faults injected into the running sim graph, one fresh graph per case, measured
+#                against SPEC 9; writes $(CHAOS_OUT) and the JSON beside it (about 15 min).
+#                CHAOS_CASES="kill_tracker startup" picks cases (--list names them);
+#                CHAOS_REPEAT=N launches for the start-up case (default 5)
 #   make clean   remove the catkin build and devel spaces
 SHELL := /bin/bash
 OUT ?= out/demo
+CHAOS_OUT ?= results/chaos.md
+CHAOS_REPEAT ?= 5
+CHAOS_CASES ?=
 
-.PHONY: setup demo plan-demo test py38 clean
+.PHONY: setup demo plan-demo chaos test py38 clean
 
 setup:
 	scripts/setup.sh
@@ -18,6 +25,10 @@ demo: setup
 
 plan-demo: setup
 	.venv/bin/python3 -m cqtd.demo --out $(OUT)
+
+chaos: setup
+	source catkin_ws/devel/setup.bash && .venv/bin/python3 -m cqtd_ros1.chaos --out $(CHAOS_OUT) \
+	  --repeat $(CHAOS_REPEAT) $(if $(CHAOS_CASES),--cases $(CHAOS_CASES))
 
 test: setup
 	scripts/run_tests.sh

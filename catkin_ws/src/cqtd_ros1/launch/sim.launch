@@ -11,6 +11,11 @@
   <!-- Fault injection (s after start; -1 = never): a robot's CHAMP falls silent. -->
   <arg name="silent_after_a" default="-1"/>
   <arg name="silent_after_b" default="-1"/>
+  <!-- The team planner's map: false = the task file's (the default), true = the GridMap topic
+       map_topic, as on the robots (a sim tool then publishes the map; the payload monitor and
+       the simulated robots keep the task file's terrain). -->
+  <arg name="map_from_topic" default="false"/>
+  <arg name="map_topic" default="/elevation_map"/>
 
   <include file="$(find cqtd_ros1)/launch/team.launch">
     <arg name="calibration_dir" value="$(arg calibration_dir)"/>
@@ -19,7 +24,10 @@
     <arg name="record" value="$(arg record)"/>
     <arg name="log_dir" value="$(arg log_dir)"/>
     <arg name="trial_id" value="$(arg trial_id)"/>
+    <arg name="map_topic" value="$(arg map_topic)"/>
   </include>
+  <!-- map_from_topic: overrides team.launch's map_file for the planner alone. -->
+  <param if="$(arg map_from_topic)" name="team/team_planner/map_file" value=""/>
   <include file="$(find cqtd_ros1)/launch/robot.launch">
     <arg name="robot" value="go1_a"/>
     <arg name="robot_index" value="0"/>
