@@ -202,3 +202,20 @@ def test_champ_whose_odometry_connection_closes_is_gone_at_once():
     assert not h.ok(1.03)           # connected again, but nothing heard yet
     h.odom_received(1.5)
     assert h.ok(1.5) and not h.gone
+
+
+def test_a_command_source_that_disconnects_ramps_down_at_once():
+    from cqtd.command.bridge import BridgeConfig, CommandBridge, CommandMode
+
+    b = CommandBridge(BridgeConfig(command_timeout=0.25), [0.5, 0.25, 0.5], [1.0, 1.0, 1.0])
+    b.source_connection(0.0, True)
+    for k in range(30):                          # up to 0.3 m/s
+        t = 0.02 * k
+        b.update(t, (0.3, 0.0, 0.0), t)
+    assert b.mode is CommandMode.ACTIVE and abs(b.output[0] - 0.3) < 1e-9
+    b.source_connection(0.6, False)              # the mux died: its last command is stale now
+    out = b.update(0.62, (0.3, 0.0, 0.0), 0.58)
+    assert b.mode is CommandMode.RAMP_DOWN and abs(out[0] - 0.26) < 1e-9   # 0.04 s at 1 m/s^2
+    b.source_connection(0.7, True)               # respawned: its first new command counts
+    b.update(0.72, (0.3, 0.0, 0.0), 0.71)
+    assert b.mode is CommandMode.ACTIVE

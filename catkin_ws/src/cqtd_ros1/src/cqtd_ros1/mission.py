@@ -180,9 +180,9 @@ def wait_for_outcome(client, action_ns: str, timeout_s: float,
     """Wait for the goal sent through ``client`` (a SimpleActionClient on ``action_ns``) to end.
 
     Every way a goal can end reaches the caller: a result, a goal the (respawned) server no
-    longer knows (LOST), a server whose status stopped for ``server_timeout_s`` (it died: the
-    goal is cancelled and reported SERVER_LOST), or no end within ``timeout_s`` (cancelled,
-    TIMEOUT).
+    longer knows (LOST), a server that died (its status connection closed, or its status stopped
+    for ``server_timeout_s``: the goal is cancelled and reported SERVER_LOST), or no end within
+    ``timeout_s`` (cancelled, TIMEOUT).
     """
     import rospy
     from actionlib_msgs.msg import GoalStatus, GoalStatusArray
@@ -192,9 +192,10 @@ def wait_for_outcome(client, action_ns: str, timeout_s: float,
     sub = rospy.Subscriber(action_ns + "/status", GoalStatusArray,
                            lambda _m: heard.update(t=time.monotonic()), queue_size=5)
     deadline = time.monotonic() + timeout_s
+    connected = False
     try:
         while True:
-            if client.wait_for_result(rospy.Duration(0.2)):
+            if client.wait_for_result(rospy.Duration(0.05)):
                 state = client.get_state()
                 res = client.get_result()
                 text = getattr(res, "message", "") or client.get_goal_status_text()
@@ -202,6 +203,12 @@ def wait_for_outcome(client, action_ns: str, timeout_s: float,
                     text = "goal lost: the transport server no longer knows it (restarted?)"
                 return GoalOutcome(names.get(state, str(state)), text, res)
             now = time.monotonic()
+            up = sub.get_num_connections() > 0
+            if connected and not up:
+                client.cancel_goal()
+                return GoalOutcome("SERVER_LOST", "the transport server died (its status "
+                                   "connection closed): the goal is gone with it")
+            connected = connected or up
             if now - heard["t"] > server_timeout_s:
                 client.cancel_goal()
                 return GoalOutcome("SERVER_LOST", "the transport server went silent for %.1f s "

@@ -103,6 +103,16 @@ class CommandBridge:
         self.output = np.zeros(3)
         self.mode = CommandMode.ZERO
         self._last_now: Optional[float] = None
+        self._lost_at: Optional[float] = None
+        self._connected = False
+
+    def source_connection(self, now: float, connected: bool) -> None:
+        """Whether the command's publisher (the mux) is connected at ``now`` (s). One that was and
+        no longer is died: its last command counts as stale at once (the ramp to zero starts now,
+        not ``command_timeout`` later) until a command arrives after ``now``."""
+        if self._connected and not connected:
+            self._lost_at = float(now)
+        self._connected = bool(connected)
 
     def update(self, now: float, command: Optional[Sequence[float]],
                stamp: Optional[float]) -> np.ndarray:
@@ -116,12 +126,14 @@ class CommandBridge:
         dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
         self._last_now = now
         age = None if (command is None or stamp is None) else now - stamp
+        lost = self._lost_at is not None and stamp is not None and stamp <= self._lost_at
         if age is None or age > 2.0 * self.cfg.command_timeout:
             self.mode = CommandMode.ZERO
             self.output = np.zeros(3)
             return self.output.copy()
-        if age > self.cfg.command_timeout or age < -self.cfg.command_timeout:
-            # stale, or of unknown age (the clock jumped back since it arrived): ramp down
+        if lost or age > self.cfg.command_timeout or age < -self.cfg.command_timeout:
+            # stale, from a publisher that died, or of unknown age (the clock jumped back since
+            # it arrived): ramp down
             self.mode = CommandMode.RAMP_DOWN
             target = np.zeros(3)
         else:
