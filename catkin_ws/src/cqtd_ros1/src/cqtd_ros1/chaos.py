@@ -210,13 +210,15 @@ def run_teleop_takeover(t: Trial):
     enable = t.publisher("/team/teleop/enable", Bool)
     cmd = t.publisher("/team/teleop/cmd_vel", Twist)
     t.transport()
+    # Off the plan: sideways (left of the travel direction) at 0.15 m/s, 0.6 m in 4 s, more
+    # than the monitor's tracking_error_stop and the planner's replan_deviation.
     psi = t.geometry.start[2]    # payload frame: v_n along psi + pi/2, v_a along psi
     d = np.array(GOAL) - np.array(t.geometry.start[:2])
-    d = 0.15 * d / np.linalg.norm(d)
+    d = 0.15 * np.array([-d[1], d[0]]) / np.linalg.norm(d)
     twist = Twist()
     twist.linear.x = float(d @ [-math.sin(psi), math.cos(psi)])
     twist.linear.y = float(d @ [math.cos(psi), math.sin(psi)])
-    t_fault = t.event("teleop: operator drives the payload at 0.15 m/s toward the goal, 4 s")
+    t_fault = t.event("teleop: operator drives the payload sideways off the plan at 0.15 m/s, 4 s")
     while time.time() < t_fault + 4.0:
         enable.publish(Bool(True))
         cmd.publish(twist)
@@ -232,12 +234,14 @@ def run_teleop_takeover(t: Trial):
               Check("no latched stop", not any(s[3] for s in safety),
                     "%d STOP messages%s, latched: %s" % (
                         m["stops"], "".join(" (%s)" % r[:120] for r in sorted(
-                            {r for s in safety if s[2] == 2 for r in s[4]})[:2]), m["latched"]),
+                            {r for s in safety if s[2] == 2 for r in s[4]
+                             if r.startswith("STOP")})[:2]), m["latched"]),
                     "no STOP latched"),
               Check("hand-back", back is not None,
-                    "moving again %s after the release" % fmt_s(None if back is None
-                                                                else back - t_release),
-                    "moves on without clear_stop"),
+                    "moving again %s after the release (plans after it: %s)" % (
+                        fmt_s(None if back is None else back - t_release),
+                        ", ".join(repr(p[2][:80]) for p in t.samples("/team/plan", t_release))
+                        or "none"), "moves on without clear_stop"),
               goal_continues_check(m), error_check(m), crash_check(m)]
     return checks, m
 
@@ -521,8 +525,9 @@ def _cases() -> List[Case]:
              + ALL_TARGETS, kill_case("/{robot}/champ_bridge", ("{robot}", "bridge"),
                                       signal.SIGTERM)),
         Case("teleop_takeover", "side_by_side", "teleop takeover for 4 s (/team/teleop/enable + "
-             "/team/teleop/cmd_vel)", "no STOP latched during teleop; hand-back moves on "
-             "without clear_stop", run_teleop_takeover),
+             "/team/teleop/cmd_vel), the payload driven 0.6 m sideways off the plan",
+             "no STOP latched during teleop; hand-back moves on (replans) without clear_stop",
+             run_teleop_takeover),
         Case("teleop_no_deadman", "in_line", "go1_b/cmd_vel/teleop vy 0.25 m/s for 3 s without "
              "the deadman", "ignored: mux stays auto, no STOP, the team moves on",
              run_teleop_no_deadman),

@@ -184,7 +184,9 @@ ANSI = re.compile(r"\x1b\[[0-9;]*m")
 STARTED = re.compile(r"process\[([^\]]+)\]: started with pid \[(\d+)\]")
 DIED = re.compile(r"\[([^\]]+)\] process has died \[pid (\d+), exit code (-?\d+)")
 RESTARTED = re.compile(r"\[([^\]]+)\] restarting process")
-LAUNCH_LINE = re.compile(r"\[[\w/.-]+\] (killing on exit|restarting process|escalating)")
+TRACEBACK = "Traceback (most recent call last)"
+FILE_LINE = re.compile(r'\s+File "([^"]+)"')
+EXCEPTION_LINE = re.compile(r"[A-Za-z_][\w.]*(Error|Exception|Exit|Interrupt)\b")
 ESCALATED = re.compile(r"\[([^\]]+)\] escalating to (SIGTERM|SIGKILL)")
 
 
@@ -203,20 +205,22 @@ def scan_launch_log(text: str) -> Dict[str, list]:
            "escalated": [(node_of(n), s) for n, s in ESCALATED.findall(text)],
            "tracebacks": []}  # type: Dict[str, list]
     lines = text.splitlines()
-    i = 0
-    while i < len(lines):
-        if lines[i].startswith("Traceback (most recent call last)"):
-            files, j = [], i + 1
-            while j < len(lines) and (lines[j][:1] in (" ", "\t") or LAUNCH_LINE.match(lines[j])):
-                m = re.match(r'\s+File "([^"]+)"', lines[j])   # roslaunch's own lines interleave
-                if m:
-                    files.append(m.group(1))
-                j += 1
-            ours = [f for f in files if "/nodes/" in f] or files[-1:] or ["?"]
-            exc = lines[j].strip() if j < len(lines) else ""
-            out["tracebacks"].append("%s: %s" % (os.path.basename(ours[0]), exc[:200]))
-            i = j
-        i += 1
+    starts = [i for i, ln in enumerate(lines) if ln.startswith(TRACEBACK)] + [len(lines)]
+    for i, nxt in zip(starts, starts[1:]):
+        files, exc, stray = [], "?", 0
+        for ln in lines[i + 1:nxt]:          # other threads' and roslaunch's lines interleave
+            m = FILE_LINE.match(ln)
+            if m:
+                files.append(m.group(1))
+            elif EXCEPTION_LINE.match(ln):
+                exc = ln.strip()
+                break
+            elif ln[:1] not in (" ", "\t"):
+                stray += 1
+                if stray > 5:
+                    break
+        ours = [f for f in files if "/nodes/" in f] or files[-1:] or ["?"]
+        out["tracebacks"].append("%s: %s" % (os.path.basename(ours[0]), exc[:200]))
     return out
 
 
@@ -375,12 +379,13 @@ class Trial:
         from nav_msgs.msg import Odometry
         from std_msgs.msg import Float64, String
 
-        from cqtd_ros1.msg import SafetyStatus, TeamProgress, TeamState
+        from cqtd_ros1.msg import SafetyStatus, TeamPlan, TeamProgress, TeamState
 
         self.record("/team/safety", SafetyStatus, lambda m: (
             m.header.stamp.to_sec(), m.level, m.latched, tuple(m.reasons)))
         self.record("/team/progress", TeamProgress, lambda m: (m.header.stamp.to_sec(),))
         self.record("/team/state", TeamState, lambda m: (m.robot_z[0],))
+        self.record("/team/plan", TeamPlan, lambda m: (m.plan_id, m.message))
         self.record("/sim/mount_distance", Float64, lambda m: (m.data,))
         for r in ROBOTS:
             self.record("/%s/cmd_vel" % r, Twist, lambda m: (
