@@ -448,6 +448,15 @@ class Trial:
     def goal_ended(self) -> bool:
         return self.goal is not None and self.goal["done"] is not None
 
+    def goal_now(self) -> Dict[str, object]:
+        """The goal's record, its state asked of the client while it has not ended (actionlib's
+        SimpleActionClient drops a transition that arrives before send_goal returns, so
+        active_cb may never run for a goal that is ACTIVE)."""
+        rec = dict(self.goal or {})
+        if rec and rec["done"] is None:
+            rec["state"] = goal_state_name(self.client.get_state())
+        return rec
+
     def moving_since(self, t0: float) -> Optional[float]:
         """When both robots first had moved above moving_speed for moving_hold_s after t0."""
         a, b = self.speeds(t0)
@@ -461,7 +470,7 @@ class Trial:
         if not self.wait(lambda: self.moving_since(t0) is not None or self.goal_ended(),
                          timeout, 0.1) or self.goal_ended():
             raise CaseError("the team did not start moving (goal %s %r)"
-                            % (self.goal["state"], self.goal["text"]))
+                            % (self.goal_now()["state"], self.goal["text"]))
         self.event("team moving")
 
     def speed_now(self) -> List[float]:
@@ -545,7 +554,7 @@ class Trial:
         args = (geom.mount_distance, [float(h) for h in geom.mount_height])
         err, source = true_mount_error(truth, sim, *args, t_fault, t_end)
         before, _ = true_mount_error(truth, sim, *args, self.t_transport or t_fault, t_fault)
-        g = dict(self.goal or {})
+        g = self.goal_now()
         for k in ("sent", "active", "done"):
             g[k] = None if g.get(k) is None else g[k] - t_fault
         safety = self.samples("/team/safety", t_fault, t_end)
