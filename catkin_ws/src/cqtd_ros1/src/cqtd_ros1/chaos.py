@@ -31,7 +31,6 @@ import datetime
 import json
 import math
 import os
-import platform
 import signal
 import subprocess
 import sys
@@ -44,9 +43,9 @@ import numpy as np
 
 from cqtd_ros1.chaos_harness import (GEOMETRIES, GOAL, INF, MAP_RES, MAP_SHAPE, ROBOTS,
                                      TARGETS, CaseError, Check, Targets, Trial, bag_reading,
-                                     kill_leftovers, max_gap, names_node, say)
+                                     jsonable, kill_leftovers, machine, max_gap, names_node,
+                                     revision, say)
 
-REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", "..", "..", ".."))
 
 
 # ------------------------------------------------------------------- checks
@@ -132,12 +131,6 @@ def moving_check(t: Trial, t0: float, t1: float) -> Check:
     return Check("moving", min(frac) >= t.targets.moving_fraction,
                  "moving in %s of the samples" % "/".join("%.0f %%" % (100 * f) for f in frac),
                  ">= %.0f %% for both" % (100 * t.targets.moving_fraction))
-
-
-def planner_alive_check(t: Trial, t0: float, t1: float) -> Check:
-    gap = max_gap([m[1] for m in t.samples("/team/progress")], t0, t1)
-    return Check("planner alive", gap <= 1.0, "/team/progress longest pause %.2f s" % gap,
-                 "keeps publishing")
 
 
 # -------------------------------------------------------------------- cases
@@ -229,7 +222,10 @@ def run_teleop_takeover(t: Trial):
     took = [any(v[1] == "teleop" for v in t.samples("/%s/mux/active" % r, t_fault,
                                                      t_release + 0.5)) for r in ROBOTS]
     safety = t.samples("/team/safety", t_fault)
-    back = t.moving_since(t_release)
+    back, tg = t.moving_since(t_release), t.targets
+    notes = sorted({p[2][:80] for p in t.samples("/team/plan", t_release)})
+    plans = "%d plans after it: %s" % (len(t.samples("/team/plan", t_release)),
+                                        ", ".join(repr(n) for n in notes) or "none")
     checks = [Check("takeover", all(took), "muxes in teleop: %s" % took, "both muxes: teleop"),
               Check("no latched stop", not any(s[3] for s in safety),
                     "%d STOP messages%s, latched: %s" % (
@@ -237,11 +233,10 @@ def run_teleop_takeover(t: Trial):
                             {r for s in safety if s[2] == 2 for r in s[4]
                              if r.startswith("STOP")})[:2]), m["latched"]),
                     "no STOP latched"),
-              Check("hand-back", back is not None,
-                    "moving again %s after the release (plans after it: %s)" % (
-                        fmt_s(None if back is None else back - t_release),
-                        ", ".join(repr(p[2][:80]) for p in t.samples("/team/plan", t_release))
-                        or "none"), "moves on without clear_stop"),
+              Check("hand-back", back is not None and back - t_release <= tg.handback_s,
+                    "moving again %s after the release (%s)" % (
+                        fmt_s(None if back is None else back - t_release), plans),
+                    "moves on <= %.0f s after it, without clear_stop" % tg.handback_s),
               goal_continues_check(m), error_check(m), crash_check(m)]
     return checks, m
 
@@ -526,7 +521,8 @@ def _cases() -> List[Case]:
                                       signal.SIGTERM)),
         Case("teleop_takeover", "side_by_side", "teleop takeover for 4 s (/team/teleop/enable + "
              "/team/teleop/cmd_vel), the payload driven 0.6 m sideways off the plan",
-             "no STOP latched during teleop; hand-back moves on (replans) without clear_stop",
+             "no STOP latched during teleop; hand-back moves on (replans) <= 5 s, without "
+             "clear_stop",
              run_teleop_takeover),
         Case("teleop_no_deadman", "in_line", "go1_b/cmd_vel/teleop vy 0.25 m/s for 3 s without "
              "the deadman", "ignored: mux stays auto, no STOP, the team moves on",
@@ -555,19 +551,6 @@ CASES = {c.id: c for c in _cases()}
 
 
 # ------------------------------------------------------------------- runner
-def jsonable(v):
-    """Non-finite floats -> None, tuples -> lists (strict JSON)."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {str(k): jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [jsonable(x) for x in v]
-    if isinstance(v, (np.floating, np.integer, np.bool_)):
-        return jsonable(v.item())
-    return v if isinstance(v, (int, str, bool)) or v is None else str(v)
-
-
 def run_child(case_id: str, workdir: str, planner: str) -> int:
     """One case on a fresh graph (this process), its result in <workdir>/result.json."""
     case = CASES[case_id]
@@ -663,28 +646,6 @@ def merge_repeats(results: List[dict]) -> dict:
     return first
 
 
-def machine() -> str:
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")),
-                       cpu)
-    except OSError:
-        pass
-    return "%s, %s (%d cores), %s, Python %s" % (platform.node(), cpu, os.cpu_count() or 0,
-                                                platform.platform(), platform.python_version())
-
-
-def revision() -> str:
-    try:
-        out = subprocess.run(["git", "-C", REPO, "describe", "--always", "--dirty"],
-                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=10,
-                             universal_newlines=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        out = ""
-    return out or "unknown"
-
-
 def write_report(path: str, rows: List[dict], meta: dict) -> None:
     """results/chaos.md (the table) and the JSON beside it (every measurement)."""
     def cell(s: str) -> str:
@@ -703,10 +664,21 @@ def write_report(path: str, rows: List[dict], meta: dict) -> None:
              "trial bags: `%s/<case>/`; every measurement: `%s`." % (
                  meta["repeat"], meta["out"], TARGETS.moving_speed, TARGETS.moving_hold_s,
                  meta["workdir"], os.path.basename(meta["json"])),
-             "", "Times are s after the fault (wall clock, receive time unless it says "
-             "'decided': the monitor's stamp). zero = both robots' CHAMP input (`<ns>/cmd_vel`, "
-             "any publisher) below %.2f m/s and staying there. Mount error: the true one "
-             "(`/sim/mount_distance`, ground truth)." % TARGETS.zero_speed, "",
+             "", "Reading the table:", "",
+             "- Times are s after the fault, wall clock (the graph's clock): receive times, "
+             "except 'decided' (the STOP's header stamp, the monitor's decision).",
+             "- zero: both robots' CHAMP input (`<ns>/cmd_vel`, the last message from any "
+             "publisher) below %.2f m/s from then until the case ended; 'true speeds': the same "
+             "for the ground-truth speeds." % TARGETS.zero_speed,
+             "- Mount error: the largest true | |m_a - m_b| - D |, from `/sim/mount_distance` "
+             "and the ground truths. A robot whose simulator was killed (kill_mock_champ) is "
+             "held where it was last seen, so in line the error after the fault is the other "
+             "robot's stopping distance.",
+             "- goal: the transport goal's state and text as its `SimpleActionClient` sees "
+             "them; LOST is what a client sees once a respawned server no longer knows it.",
+             "- crash: roslaunch's 'process has died' for any node but the one killed, and "
+             "Python tracebacks in the nodes' output while the case ran (shutdown ones are "
+             "listed below the table).", "",
              "**%d of %d cases pass.**" % (passed, len(rows)), "",
              "| # | case | geometry | fault | expected | measured | result |",
              "|---|---|---|---|---|---|---|"]

@@ -14,12 +14,16 @@ operator would. The measurement functions above it are plain Python on those rec
 * ``true_mount_error``: the largest true mount-distance error, from ``/sim/mount_distance`` and
   the ground truths (a robot whose ground truth stopped is held at its last pose);
 * ``scan_launch_log``: nodes started, died (exit codes), restarted, escalated at shutdown, and
-  Python tracebacks in roslaunch's output (the nodes' stderr).
+  Python tracebacks in roslaunch's output (the nodes' stderr);
+* ``bag_reading``: t_zero and the first STOP again, from the trial bag.
+
+At the end, the report's helpers (strict JSON, the machine, the revision).
 """
 
 import json
 import math
 import os
+import platform
 import re
 import signal
 import subprocess
@@ -33,6 +37,7 @@ import numpy as np
 from cqtd_ros1.mission import free_port, stop_process_group
 
 INF = float("inf")
+REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", "..", "..", ".."))
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,7 @@ class Targets:
     sensor_gap_s: float = 0.25   # longest pause of sensors/odom, odometry/filtered
     moving_fraction: float = 0.8  # "the team keeps moving": share of true speeds ...
     keep_moving_speed: float = 0.1  # ... above this
+    handback_s: float = 5.0      # teleop released -> the team moves on (one replan included)
 
 
 TARGETS = Targets()
@@ -610,3 +616,39 @@ def bag_reading(bag_path: str, t_fault: float, t_end: float, tg: Targets = TARGE
                  if m.level == 2 and t_fault <= m.header.stamp.to_sec() <= t_end]
     return {"zero_s": zero_time(cmds, t_fault, t_end, tg.zero_speed)[0],
             "stop_received_s": stops[0] if stops else None}
+
+
+# ------------------------------------------------------------------- report
+def jsonable(v):
+    """Non-finite floats -> None, tuples -> lists (strict JSON)."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {str(k): jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return jsonable(v.item())
+    return v if isinstance(v, (int, str, bool)) or v is None else str(v)
+
+
+def machine() -> str:
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")),
+                       cpu)
+    except OSError:
+        pass
+    return "%s, %s (%d cores), %s, Python %s" % (platform.node(), cpu, os.cpu_count() or 0,
+                                                platform.platform(), platform.python_version())
+
+
+def revision() -> str:
+    try:
+        out = subprocess.run(["git", "-C", REPO, "describe", "--always", "--dirty"],
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=10,
+                             universal_newlines=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        out = ""
+    return out or "unknown"
