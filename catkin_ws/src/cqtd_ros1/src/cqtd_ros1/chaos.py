@@ -444,7 +444,7 @@ def run_map_big_unreachable(t: Trial, budget: float = 4.0):
     checks = [Check("map accepted", got, "in use %s after publishing" % fmt_s(
                   None if t_map is None else t_map - t_fault), "the planner plans on it"),
               Check("budget", took <= budget + t.targets.budget_slack_s,
-                    "goal ended %.2f s after it went active" % took,
+                    "goal ended %s after it went active" % fmt_s(took).lstrip("+"),
                     "<= %.0f + %.2f s" % (budget, t.targets.budget_slack_s)),
               Check("aborted", g["state"] == "ABORTED" and bool(str(g["text"]).strip()),
                     goal_text(m["goal"]), "ABORTED with the reason"),
@@ -652,7 +652,8 @@ def write_report(path: str, rows: List[dict], meta: dict) -> None:
         return str(s).replace("|", "\\|").replace("\n", " ")
 
     passed = sum(1 for r in rows if r["passed"])
-    lines = ["# Chaos suite: faults injected into the running sim graph (SPEC 9)", "",
+    lines = ["# Chaos suite: faults injected into the running sim graph (SPEC 9)", ""] + (
+        [meta["note"], ""] if meta.get("note") else []) + [
              "Machine: %s. Date: %s. Commit: `%s`. Planner: %s. Run time %.0f s." % (
                  meta["machine"], meta["date"], meta["revision"], meta["planner"],
                  meta["duration_s"]),
@@ -737,6 +738,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--retries", type=int, default=1,
                     help="fresh graphs for a case that did not reach its fault (start-up or "
                          "transport failed; the earlier errors are reported)")
+    ap.add_argument("--note", default="", help="a line for the report, under its title")
     ap.add_argument("--list", action="store_true", help="print the case ids and exit")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--wrong-map-publisher", help=argparse.SUPPRESS)
@@ -753,7 +755,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     json_path = os.path.splitext(args.out)[0] + ".json"
     meta = {"machine": machine(), "revision": revision(), "planner": args.planner,
             "date": datetime.datetime.utcnow().strftime("%Y-%m-%d %H:%M UTC"), "out": args.out,
-            "json": json_path, "workdir": args.workdir, "repeat": args.repeat, "duration_s": 0.0}
+            "json": json_path, "workdir": args.workdir, "repeat": args.repeat, "duration_s": 0.0,
+            "note": args.note}
     rows, t0 = [], time.time()
     for k, cid in enumerate(ids, 1):
         n = max(1, args.repeat) if CASES[cid].repeat else 1
