@@ -493,7 +493,7 @@ KILL_ROWS = (  # name, node, reason tokens, fault text, expected, lost_ok
     ("kill_cmd_mux", "/{robot}/cmd_mux", ("{robot}", "mux"), "SIGKILL {robot}'s cmd_mux_node",
      "coupled STOP <= 0.3 s naming it", False),
     ("kill_team_planner", "/team/team_planner", ("planner",), "SIGKILL team_planner_node",
-     "both stop; the goal ends (not ACTIVE; LOST counts)", True),
+     "both stop; the goal ends (not ACTIVE; the client sees the server die, or LOST)", True),
     ("kill_mock_champ", "/{robot}/mock_champ", ("{robot}", "champ"),
      "SIGKILL {robot}'s mock_champ (CHAMP itself)", "both stop; the goal ends with a reason",
      False),

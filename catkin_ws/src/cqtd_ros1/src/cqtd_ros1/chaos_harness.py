@@ -27,6 +27,7 @@ import platform
 import re
 import signal
 import subprocess
+import threading
 import time
 import xmlrpc.client
 from dataclasses import dataclass
@@ -434,6 +435,8 @@ class Trial:
                "text": ""}  # type: Dict[str, object]
 
         def done(state, result):
+            if rec["done"] is not None:     # it ended already: the server died (SERVER_LOST)
+                return
             rec["done"] = time.time()
             rec["state"] = goal_state_name(state)
             # LOST: no server sent it a status; the client's text is the last one it had
@@ -447,9 +450,33 @@ class Trial:
         self.client.send_goal(TransportGoal(payload_goal=Pose2D(xy[0], xy[1], 0.0), any_yaw=True,
                                             time_budget=budget), done_cb=done, active_cb=active)
         self.goal = rec
+        threading.Thread(target=self._watch_server, args=(rec,), daemon=True).start()
         self.event("goal (%.1f, %.1f) sent%s" % (xy[0], xy[1],
                                                  " (budget %.1f s)" % budget if budget else ""))
         return rec
+
+    def _watch_server(self, rec: Dict[str, object]) -> None:
+        """What a client of ours (cqtd_ros1.mission.wait_for_outcome) also does: a server whose
+        status connection closes has died, and the goal ends with it (SERVER_LOST) at once,
+        not when a respawned server's status no longer lists it (LOST)."""
+        import rospy
+        from actionlib_msgs.msg import GoalStatusArray
+
+        sub = rospy.Subscriber("/team/transport/status", GoalStatusArray, lambda _m: None,
+                               queue_size=1)
+        connected = False
+        try:
+            while rec["done"] is None and not rospy.is_shutdown():
+                up = sub.get_num_connections() > 0
+                if connected and not up and rec["done"] is None:
+                    rec["done"] = time.time()
+                    rec["state"] = "SERVER_LOST"
+                    rec["text"] = "the transport server died (its status connection closed)"
+                    return
+                connected = connected or up
+                time.sleep(0.02)
+        finally:
+            sub.unregister()
 
     def goal_ended(self) -> bool:
         return self.goal is not None and self.goal["done"] is not None
