@@ -35,8 +35,11 @@ wait_for_inputs: 10.0     # s a new goal waits for a map, both robots' poses and
                           # (start-up settling); default 10, range [0, 60]
 # The planner runs in a worker process (cqtd.planning.worker): a segfault or an overrun costs one
 # plan, never the node. Its niceness (0 = the node's priority, 19 = lowest: the control loops
-# keep the CPU while it plans); default 10, range [0, 19].
-worker_nice: 10
+# keep the CPU while it plans, the robots hold still meanwhile). 0 here: on a 2-core machine that
+# also runs the whole sim graph, 10 starved the search (make demo's plan ran out of its budget
+# after 19,712 expansions); on a 4+-core laptop that runs only the team nodes, 5-10 is safe.
+# Default 0, range [0, 19].
+worker_nice: 0
 # s past a call's time budget before the worker is killed and the plan reported failed (a fresh
 # worker loads the model in the background); default 1.0, range (0, 30].
 kill_grace: 1.0

@@ -7,9 +7,9 @@
 # Robot 1 and robot 2 namespaces, relative to the parent of this node's namespace (/team -> /go1_a)
 # or absolute ("/go1_a"). Default [go1_a, go1_b]; exactly two.
 robots: [go1_a, go1_b]
-# Hz, publish rate of /team/safety (and how often node liveness is checked). Default 40,
+# Hz, publish rate of /team/safety (and how often node liveness is checked). Default 20,
 # range (0, 200].
-rate: 40.0
+rate: 20.0
 # Folder holding team.yaml and the robots' calibration files; "" = the repository's calibration/.
 # Default "".
 calibration_dir: ""

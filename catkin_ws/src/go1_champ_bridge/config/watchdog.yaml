@@ -6,12 +6,13 @@
 # (strict: an unknown key, a wrong type or an out-of-range value stops the node at start-up).
 # Velocity and acceleration limits (the ramp's slope) come from the robot's calibration file.
 # From the bridge's death (its heartbeat connection closes) to CHAMP's input below 0.05 m/s, from
-# 0.5 m/s at 1 m/s^2: 0.45 s + 2 / rate = 0.49 s; a hung bridge (connection up, no cmd_vel) adds
+# 0.5 m/s at 1 m/s^2: 0.45 s + 2 / rate = 0.55 s; a hung bridge (connection up, no cmd_vel) adds
 # bridge_timeout (SPEC 9 asks 0.8 s).
 
-# Rate of cmd_vel while the bridge is silent (the ramp's step), and of the silence check, Hz;
-# default 50, range [5, 500].
-rate: 50.0
+# Rate of cmd_vel while the bridge is silent (the ramp's step: 0.05 m/s at 1 m/s^2), and of the
+# silence check, Hz; default 20 (it runs beside every loop of the robot: little CPU), range
+# [5, 500].
+rate: 20.0
 
 # The bridge counts as silent when its last cmd_vel is older than this (the bridge publishes at
 # its own `rate`, 50 Hz: keep several of its periods). Also the grace after this node's start

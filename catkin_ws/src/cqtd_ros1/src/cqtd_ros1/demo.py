@@ -21,6 +21,9 @@ from cqtd.terrain.generator import generate_tasks
 from cqtd.viz.show import draw_plan
 from cqtd_ros1.mission import run_mission
 
+#: s, the demo goal's planning budget (see main: the sim graph shares this machine's CPU).
+DEMO_TIME_BUDGET_S = 60.0
+
 
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -41,7 +44,12 @@ def main(argv: Optional[List[str]] = None) -> int:
              math.hypot(task.goal[0] - task.start[0], task.goal[1] - task.start[1])),
           flush=True)
     print("launching sim.launch (two mock Go1s + the team graph) ...", flush=True)
-    report = run_mission(task_path, 0, args.out, timeout_s=args.timeout, trial_id="demo_trial")
+    # This machine runs the whole sim graph (two simulated robots, their EKFs, the bag recorder)
+    # beside the planner: on 2 cores its search got ~25 % of a core (top, measured) and the
+    # shipped 10 s budget ran out. The demo's goal gives it DEMO_TIME_BUDGET_S; a base station
+    # that runs only the team nodes plans this task in ~2.5 s.
+    report = run_mission(task_path, 0, args.out, timeout_s=args.timeout, trial_id="demo_trial",
+                         time_budget_s=DEMO_TIME_BUDGET_S)
     print("success: %s (%s)" % (report.success, report.message))
     print("time: %.1f s" % report.duration_s)
     print("payload path length: %.2f m" % report.path_length_m)

@@ -57,8 +57,9 @@ def stop_process_group(proc: subprocess.Popen, timeout: float = 20.0) -> None:
 
 def run_mission(task_file: str, task_index: int, out_dir: str, timeout_s: float = 300.0,
                 trial_id: str = "demo_trial", launch_args: Optional[List[str]] = None,
-                verbose: bool = True) -> MissionReport:
-    """Run the task's transport in sim; everything it starts is stopped before it returns."""
+                verbose: bool = True, time_budget_s: float = 0.0) -> MissionReport:
+    """Run the task's transport in sim; everything it starts is stopped before it returns.
+    ``time_budget_s``: the goal's planning budget (s; <= 0 = the planner node's default)."""
     from cqtd.io.task_file import load_tasks
 
     task = load_tasks(task_file).tasks[task_index]
@@ -86,7 +87,7 @@ def run_mission(task_file: str, task_index: int, out_dir: str, timeout_s: float 
                 "trial_id:=" + trial_id] + list(launch_args or [])
         launch = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
                                   start_new_session=True)
-        _drive(task, report, timeout_s, verbose)
+        _drive(task, report, timeout_s, verbose, time_budget_s)
     finally:
         if launch is not None:
             stop_process_group(launch, 30.0)
@@ -95,7 +96,8 @@ def run_mission(task_file: str, task_index: int, out_dir: str, timeout_s: float 
     return report
 
 
-def _drive(task, report: MissionReport, timeout_s: float, verbose: bool) -> None:
+def _drive(task, report: MissionReport, timeout_s: float, verbose: bool,
+           time_budget_s: float = 0.0) -> None:
     import actionlib
     import rospy
     from geometry_msgs.msg import Pose2D
@@ -137,7 +139,7 @@ def _drive(task, report: MissionReport, timeout_s: float, verbose: bool) -> None
         return
     goal = TransportGoal(payload_goal=Pose2D(task.goal[0], task.goal[1],
                                              0.0 if math.isnan(task.goal[2]) else task.goal[2]),
-                         any_yaw=math.isnan(task.goal[2]))
+                         any_yaw=math.isnan(task.goal[2]), time_budget=time_budget_s)
     if verbose:
         print("mission: goal (%.2f, %.2f) sent through /team/transport" % task.goal[:2],
               flush=True)

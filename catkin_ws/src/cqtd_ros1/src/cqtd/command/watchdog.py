@@ -19,7 +19,7 @@ cmd_watchdog_node, a separate process beside CHAMP that listens to the same ``cm
   restarted beside a live bridge does not interleave zeros with the bridge's commands.
 
 Worst case from the bridge's death to CHAMP's input below v: (v_max - v) / a_max + 2 / rate
-(0.45 + 0.04 s for 0.5 m/s at 1 m/s^2 down to 0.05 m/s; SPEC 9 asks 0.8 s) when the death closes
+(0.45 + 0.1 s for 0.5 m/s at 1 m/s^2 down to 0.05 m/s at 20 Hz; SPEC 9 asks 0.8 s) when the death closes
 its connection, bridge_timeout more for a hung bridge. Starting at once also matters for the
 payload: the other robot is stopped by the team's STOP within ~0.1 s of the death, and both
 ramp at the same limits, so the gap between the two ramps' starts is what stretches the payload.
@@ -40,7 +40,7 @@ from cqtd.team.timing import scale_into_limits
 class WatchdogConfig(StrictModel):
     """cmd_watchdog_node settings (go1_champ_bridge/config/watchdog.yaml)."""
 
-    rate: float = Field(50.0, ge=5.0, le=500.0,
+    rate: float = Field(20.0, ge=5.0, le=500.0,
                         description="Hz, cmd_vel publish rate while the bridge is silent (the "
                                     "ramp's step); also the rate silence is checked at")
     bridge_timeout: float = Field(0.2, gt=0.0, le=2.0,

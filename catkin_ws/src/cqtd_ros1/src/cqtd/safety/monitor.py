@@ -100,7 +100,7 @@ class PayloadMonitorNodeConfig(StrictModel):
 
     robots: List[str] = Field(["go1_a", "go1_b"], min_length=2, max_length=2,
                               description="robot 1 and robot 2 namespaces")
-    rate: float = Field(40.0, gt=0.0, le=200.0, description="Hz, /team/safety publish rate")
+    rate: float = Field(20.0, gt=0.0, le=200.0, description="Hz, /team/safety publish rate")
     calibration_dir: str = Field("", description="folder with team.yaml; '' = shipped calibration")
     map_file: str = Field("", description="SPEC 3 .npz for mount heights; '' = planar distance")
     tracking_timeout: float = Field(0.5, gt=0.0, le=10.0,
