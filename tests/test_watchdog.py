@@ -146,7 +146,7 @@ def test_config_is_strict_and_the_shipped_yaml_is_the_defaults():
         WatchdogConfig.model_validate({"rate": 1.0})
     assert WatchdogConfig.model_validate(yaml.safe_load(CONFIG.read_text())) == WatchdogConfig()
     cfg = WatchdogConfig()
-    assert (cfg.rate, cfg.bridge_timeout) == (50.0, 0.2)
+    assert (cfg.rate, cfg.bridge_timeout) == (20.0, 0.2)
     for name, field in WatchdogConfig.model_fields.items():
         assert field.description, name
 
