@@ -492,6 +492,8 @@ KILL_ROWS = (  # name, node, reason tokens, fault text, expected, lost_ok
      "coupled STOP <= 0.3 s naming it", False),
     ("kill_cmd_mux", "/{robot}/cmd_mux", ("{robot}", "mux"), "SIGKILL {robot}'s cmd_mux_node",
      "coupled STOP <= 0.3 s naming it", False),
+    ("kill_pose_ekf", "/{robot}/pose_ekf", ("{robot}", "pose_ekf"),
+     "SIGKILL {robot}'s pose_ekf_node", "coupled STOP <= 0.3 s naming it", False),
     ("kill_team_planner", "/team/team_planner", ("planner",), "SIGKILL team_planner_node",
      "both stop; the goal ends (not ACTIVE; the client sees the server die, or LOST)", True),
     ("kill_mock_champ", "/{robot}/mock_champ", ("{robot}", "champ"),
