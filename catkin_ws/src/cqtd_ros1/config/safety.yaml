@@ -74,3 +74,7 @@ liveness:
   robot_nodes: [champ_bridge, cmd_watchdog, pose_ekf, tracker, cmd_mux]
   # Node names supervised beside this node (/team/team_planner). Default [team_planner].
   team_nodes: [team_planner]
+  # Node names beside this node whose loss is a WARN diagnostic (the monitor's "trial logging"
+  # status), not a STOP: the trial logger. team.launch sets [trial_logger] when record:=true.
+  # Default [].
+  warn_nodes: []

@@ -23,14 +23,18 @@
       <rosparam file="$(find cqtd_ros1)/config/safety.yaml" command="load"/>
       <param name="map_file" value="$(arg map_file)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
+      <!-- the trial logger's loss is a WARN on the team (logging lost), not a STOP -->
+      <rosparam if="$(arg record)" param="liveness/warn_nodes">[trial_logger]</rosparam>
     </node>
     <!-- teleop.yaml holds sections named after the nodes (team_teleop, teleop_keyboard): loaded
          here in /team they become those nodes' private params. -->
     <rosparam file="$(find cqtd_ros1)/config/teleop.yaml" command="load"/>
     <node pkg="cqtd_ros1" type="team_teleop_node" name="team_teleop" output="log"
           respawn="true" respawn_delay="1"/>
+    <!-- respawned, the logger goes on with the same trial in a new split (its ~runtime/ state;
+         clear_params resets it on a fresh launch) -->
     <node if="$(arg record)" pkg="cqtd_ros1" type="trial_logger_node" name="trial_logger"
-          output="log">
+          output="log" respawn="true" respawn_delay="1" clear_params="true">
       <param name="log_dir" value="$(arg log_dir)"/>
       <param name="trial_id" value="$(arg trial_id)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>

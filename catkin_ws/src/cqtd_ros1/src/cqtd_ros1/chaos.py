@@ -266,6 +266,62 @@ def run_teleop_no_deadman(t: Trial):
     return checks, m
 
 
+def run_kill_trial_logger(t: Trial):
+    """SIGKILL the trial logger mid-transport: logging lost is a WARN, not a STOP; its recorder
+    stops with it (the bag closed and readable); the respawned logger records split 2 and the
+    gap in the trial's metadata."""
+    from cqtd_ros1 import trial_log
+
+    t.start()
+    t.transport()
+    bag = os.path.join(t.workdir, "trial.bag")
+    recorders = trial_log.processes_with(bag)
+    old = t.node_pid("/team/trial_logger")
+    t_fault = t.kill("/team/trial_logger")
+    left = trial_log.wait_gone(recorders, 15.0)
+    t_gone = time.time()
+
+    def warnings() -> list:
+        return [d for d in t.diagnostics("trial logging", t_fault) if d[1] == 1]
+
+    t.wait(lambda: bool(warnings()), 5.0, 0.1)
+    warn = warnings()
+    split2 = os.path.join(t.workdir, "trial.split2.bag")
+    new = None
+    if t.wait(lambda: t.node_pid("/team/trial_logger") not in (None, old)
+              and os.path.exists(split2 + ".active"), 20.0, 0.2):
+        new = t.node_pid("/team/trial_logger")
+        t.event("trial_logger respawned (pid %s), recording %s" % (new, split2))
+    t_end = t.observe(t_fault, 6.0, 6.0)
+    m = t.measure(t_fault, t_end)
+    readable, gaps = "not read", []
+    try:
+        span = trial_log.bag_span(bag)
+        readable = "reads back, %.1f s of messages" % (span[1] - span[0]) if span else "empty"
+    except Exception as err:  # the check reports it
+        readable = "does not read back: %s" % err
+    meta = trial_log.read_meta(trial_log.meta_path(t.workdir, "trial")) or {}
+    gaps = meta.get("gaps", [])
+    checks = [
+        Check("recorder stopped", not left, "recorder pids %s gone %.2f s after the kill" % (
+            recorders, t_gone - t_fault) if not left else "still running: %s" % left,
+            "no recorder left running <= 15 s"),
+        Check("bag", readable.startswith("reads back"), "trial.bag " + readable,
+              "closed and readable"),
+        Check("warn", bool(warn) and warn[0][0] - t_fault <= 2.0,
+              "WARN +%.2f s: %s" % (warn[0][0] - t_fault, warn[0][2]) if warn else "none",
+              "the monitor's 'trial logging' WARN <= 2 s"),
+        Check("split 2", new is not None and len(gaps) == 1,
+              "respawned pid %s; gaps %s" % (new, [(g["cause"], round(g["duration_s"] or 0, 2))
+                                                   for g in gaps]),
+              "respawned, recording split 2, the gap in the metadata"),
+        no_stop_check(m), moving_check(t, t_fault + 0.5, t_end), goal_continues_check(m),
+        error_check(m), crash_check(m)]
+    m["recorder_gone_s"] = t_gone - t_fault
+    m["gaps"] = gaps
+    return checks, m
+
+
 def run_odom_future_stamp(t: Trial):
     import copy
 
@@ -541,6 +597,10 @@ def _cases() -> List[Case]:
         Case("map_big_unreachable", "in_line", "valid 2000 x 2000 map, then a goal walled in "
              "(budget 4 s)", "planning ends <= budget + 1 s, ABORTED with the reason, "
              "/team/progress no pause > 0.15 s, no SIGKILL at shutdown", run_map_big_unreachable),
+        Case("kill_trial_logger", "side_by_side", "SIGKILL trial_logger_node mid-transport",
+             "no STOP, the team moves on; the recorder stops with it (bag readable); a WARN "
+             "names the lost logging; respawned, it records split 2 and the gap",
+             run_kill_trial_logger),
         Case("odom_future_stamp", "side_by_side", "one go1_a/odom/raw stamped now + 10 s",
              "no STOP, no outage (sensors/odom keeps flowing)", run_odom_future_stamp),
         Case("startup", "side_by_side", "start-up (launch, no goal)", "no exception in any node "

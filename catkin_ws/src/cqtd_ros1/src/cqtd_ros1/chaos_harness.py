@@ -402,7 +402,7 @@ class Trial:
                 math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)))
             self.record("/%s/mux/active" % r, String, lambda m: (m.data,))
         self.record("/diagnostics", DiagnosticArray, lambda m: tuple(
-            (s.level, s.message) for s in m.status if "team_planner" in s.name))
+            (s.name, s.level, s.message) for s in m.status))
 
     def samples(self, topic: str, t0: float = -INF, t1: float = INF) -> list:
         return [m for m in self.series.get(topic, []) if t0 <= m[0] <= t1]
@@ -411,9 +411,15 @@ class Trial:
         return [[(m[0], m[4]) for m in self.samples("/%s/ground_truth" % r, t0, t1)]
                 for r in ROBOTS]
 
+    def diagnostics(self, name: str, t0: float) -> List[Tuple[float, int, str]]:
+        """The diagnostics whose status name contains ``name`` received after t0: (receive,
+        level, message)."""
+        return [(m[0], s[1], s[2]) for m in self.samples("/diagnostics", t0) for s in m[1:]
+                if name in s[0]]
+
     def planner_status(self, t0: float) -> List[Tuple[float, int, str]]:
         """team_planner's diagnostics received after t0: (receive, level, message)."""
-        return [(m[0],) + tuple(s) for m in self.samples("/diagnostics", t0) for s in m[1:]]
+        return self.diagnostics("team_planner", t0)
 
     # ---------------------------------------------------------------- driving
     @staticmethod

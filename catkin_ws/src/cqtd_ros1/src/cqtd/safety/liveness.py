@@ -35,6 +35,8 @@ class LivenessConfig(StrictModel):
         description="node names supervised in each robot's namespace")
     team_nodes: List[str] = Field(["team_planner"],
                                   description="node names supervised beside the monitor")
+    warn_nodes: List[str] = Field([], description="node names beside the monitor whose loss "
+                                  "is a WARN diagnostic, not a STOP (the trial logger)")
 
 
 @dataclass(frozen=True)
