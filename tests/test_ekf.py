@@ -1,5 +1,6 @@
-"""The planar pose EKF (cqtd.estimation): gating, replay of late measurements, covariance
-behaviour, bad input, yaw wrap-around, configuration."""
+"""The planar pose EKF (cqtd.estimation): start-up without an absolute pose, anchoring, per-axis
+fusion and gating (a slip episode), gating, replay of late measurements, covariance behaviour,
+bad input, yaw wrap-around, configuration."""
 
 import math
 import os
@@ -92,7 +93,8 @@ def test_tracks_a_noisy_turning_robot():
     assert abs(wrap_angle(x[State.YAW] - tyaw)) < 0.02
     # The twist estimate is unbiased (its spread is about 0.025 m/s with these noises).
     assert np.mean(twists, axis=0) == pytest.approx([0.3, 0.05, 0.2], abs=0.015)
-    assert np.all(np.linalg.eigvalsh(p) > 0)
+    assert np.all(np.linalg.eigvalsh(p[:6, :6]) > 0)
+    assert p[State.AX, State.AX] == 0.0 and x[State.AX] == 0.0   # ax pinned by default
 
 
 def test_position_variance_grows_on_odometry_alone_and_shrinks_with_a_pose():
@@ -131,8 +133,12 @@ def test_an_outlier_twist_is_gated():
     f = started()
     for k in range(1, 11):
         assert f.update_odom(k * 0.02, (0.2, 0.0, 0.0), ZERO3) is Outcome.ACCEPTED
-    assert f.update_odom(0.22, (8.0, 0.0, 0.0), ZERO3) is Outcome.GATED
-    assert f.update_imu(0.22, 9.0, 1e-4) is Outcome.GATED
+    # Per axis: the 8 m/s forward speed is gated, the plausible v_y and omega are fused.
+    assert f.update_odom(0.22, (8.0, 0.0, 0.0), ZERO3) is Outcome.PARTIAL
+    assert f.stats[Sensor.ODOM].axis_gated == {"vx": 1}
+    assert f.update_odom(0.24, (8.0, 5.0, 7.0), ZERO3) is Outcome.GATED
+    assert f.update_imu(0.24, 9.0, 1e-4) is Outcome.GATED
+    assert f.estimate(0.24)[0][State.VX] == pytest.approx(0.2, abs=0.05)
 
 
 def test_gate_probability_one_disables_gating():
@@ -258,7 +264,7 @@ def test_a_pose_across_the_wrap_is_a_small_residual():
 
 def test_imu_orientation_is_used_only_when_configured():
     ignore = started()
-    use = started(cfg=EkfConfig.model_validate({"imu": {"use_orientation": True}}))
+    use = started(cfg=EkfConfig.model_validate({"imu": {"fuse": ["yaw", "yaw_rate"]}}))
     for f in (ignore, use):
         assert f.update_imu(0.1, 0.0, 1e-4, yaw=0.05, yaw_var=1e-4) is Outcome.ACCEPTED
     assert ignore.estimate(0.1)[0][State.YAW] == pytest.approx(0.0, abs=1e-9)
@@ -319,3 +325,138 @@ def test_config_rejects_unknown_keys_and_bad_values():
         EkfConfig.model_validate({"pose": {"gate_probability": 0.0}})
     with pytest.raises(ValidationError):
         PoseEkfNodeConfig.model_validate({"publish_rate": -1.0})
+
+
+# --- start-up without an absolute pose, anchoring -------------------------------------------
+def test_starts_from_the_first_odometry_pose_without_an_absolute_pose():
+    f = PoseFilter(EkfConfig())                      # initial_pose.source: odometry (default)
+    assert f.update_imu(0.0, 0.1, 1e-4) is Outcome.UNINITIALISED
+    assert f.update_odom(0.0, (0.3, 0.0, 0.1), ZERO3) is Outcome.UNINITIALISED   # no raw pose
+    assert f.update_odom(0.02, (0.3, 0.0, 0.1), ZERO3, pose=(1.0, 2.0, 0.5)) is Outcome.ACCEPTED
+    assert f.initialised and not f.has_absolute
+    x, p = f.estimate(0.02)
+    assert x[[State.X, State.Y, State.YAW]] == pytest.approx([1.0, 2.0, 0.5])
+    assert x[State.VX] > 0.2                          # the first twist is fused too
+    for k in range(2, 51):
+        assert f.update_imu(k * 0.02, 0.1, 1e-4) is Outcome.ACCEPTED
+        assert f.update_odom(k * 0.02, (0.3, 0.0, 0.1), ZERO3) is Outcome.ACCEPTED
+    x, _ = f.estimate(1.0)
+    tx, ty, tyaw = truth(0.98, v=(0.3, 0.0, 0.1), start=(1.0, 2.0, 0.5))
+    assert math.hypot(x[State.X] - tx, x[State.Y] - ty) < 0.03
+
+
+def test_starts_at_the_configured_pose():
+    cfg = EkfConfig.model_validate({"initial_pose": {"source": "param", "x": 4.0, "y": -1.0,
+                                                     "yaw": 1.2}})
+    f = PoseFilter(cfg)
+    assert f.update_odom(0.0, (0.0, 0.0, 0.0), ZERO3, pose=(9.0, 9.0, 0.0)) is Outcome.ACCEPTED
+    assert f.estimate(0.0)[0][[State.X, State.Y, State.YAW]] == pytest.approx([4.0, -1.0, 1.2])
+
+
+def test_source_absolute_waits_for_a_pose():
+    f = PoseFilter(EkfConfig.model_validate({"initial_pose": {"source": "absolute"}}))
+    assert f.update_odom(0.0, (0.3, 0.0, 0.0), ZERO3, pose=(0.0, 0.0, 0.0)) \
+        is Outcome.UNINITIALISED
+    assert f.update_pose(0.1, 3.0, 2.0, 1.0, POSE_COV) is Outcome.ACCEPTED
+    assert f.has_absolute
+
+
+def test_the_first_absolute_pose_anchors_a_filter_started_from_odometry():
+    f = PoseFilter(EkfConfig())
+    f.update_odom(0.0, (0.2, 0.0, 0.0), ZERO3, pose=(0.0, 0.0, 0.0))
+    for k in range(1, 11):
+        f.update_odom(k * 0.02, (0.2, 0.0, 0.0), ZERO3)
+    # 5 m and 1 rad away: far outside the gate, but it is the first absolute pose: taken as is.
+    assert f.update_pose(0.2, 5.0, 3.0, 1.0, POSE_COV) is Outcome.ACCEPTED
+    x, p = f.estimate(0.2)
+    assert x[[State.X, State.Y, State.YAW]] == pytest.approx([5.0, 3.0, 1.0])
+    np.testing.assert_allclose(p[:3, :3], POSE_COV)
+    assert x[State.VX] == pytest.approx(0.2, abs=0.02)       # the twist is kept
+    assert f.has_absolute
+    # Later ones are gated as usual.
+    assert f.update_pose(0.22, 9.0, 3.0, 1.0, POSE_COV) is Outcome.GATED
+    off = PoseFilter(EkfConfig.model_validate({"pose": {"anchor": False}}))
+    off.update_odom(0.0, (0.2, 0.0, 0.0), ZERO3, pose=(0.0, 0.0, 0.0))
+    assert off.update_pose(0.2, 5.0, 3.0, 1.0, POSE_COV) is Outcome.GATED
+
+
+# --- per-axis fusion and gating ---------------------------------------------------------------
+def _slip_run(cfg, duration=10.0, slip=(3.0, 6.0), wrong_rate=0.6, seed=4):
+    """A robot walking straight at 0.4 m/s; between ``slip`` s the leg odometry reports a yaw
+    rate ``wrong_rate`` rad/s that the gyro (and the truth) does not have. Returns the filter."""
+    rng = np.random.default_rng(seed)
+    f = PoseFilter(cfg)
+    f.update_odom(0.0, (0.4, 0.0, 0.0), ZERO3, pose=(0.0, 0.0, 0.0))
+    for k in range(1, int(duration * 100) + 1):
+        t = k / 100.0
+        f.update_imu(t, rng.normal(0, 0.005), 2.5e-5)
+        if k % 2 == 0:
+            w = wrong_rate if slip[0] <= t < slip[1] else 0.0
+            f.update_odom(t, (0.4 + rng.normal(0, 0.01), rng.normal(0, 0.01), w + rng.normal(0, 0.01)),
+                          np.diag([1e-4, 1e-4, 1e-4]))
+    return f
+
+
+def test_a_slip_episode_gates_the_odometry_yaw_rate_and_keeps_its_forward_speed():
+    f = _slip_run(EkfConfig())
+    st = f.stats[Sensor.ODOM]
+    slipped = 150                                   # 3 s of 50 Hz odometry
+    assert st.axis_gated.get("yaw_rate", 0) >= 0.95 * slipped
+    assert st.axis_gated.get("vx", 0) == 0 and st.partial >= 0.95 * slipped
+    assert f.stats[Sensor.IMU].gated <= 10           # the gyro keeps the yaw
+    x, _ = f.estimate(10.0)
+    assert x[State.X] == pytest.approx(4.0, abs=0.05) and abs(x[State.Y]) < 0.05
+    assert abs(x[State.YAW]) < 0.02
+    # Gating the whole message (the old behaviour) drops the good forward speed with it.
+    g = _slip_run(EkfConfig.model_validate({"odom": {"gating": "message"}}))
+    assert g.stats[Sensor.ODOM].gated >= 0.95 * slipped
+    assert g.stats[Sensor.ODOM].axis_gated["vx"] >= 0.95 * slipped
+
+
+def test_an_axis_left_out_of_fuse_is_not_used():
+    cfg = EkfConfig.model_validate({"odom": {"fuse": ["vx", "vy"]}})
+    f = started(cfg=cfg)
+    for k in range(1, 26):
+        f.update_odom(k * 0.02, (0.2, 0.0, 1.0), ZERO3)      # a yaw rate nobody fuses
+    x, _ = f.estimate(0.5)
+    assert x[State.WZ] == 0.0 and x[State.YAW] == 0.0
+    assert f.stats[Sensor.ODOM].axis_fused == {"vx": 25, "vy": 25}
+    # A sensor that fuses nothing it was given: "empty".
+    none = PoseFilter(EkfConfig.model_validate({"imu": {"fuse": ["yaw"]}}))
+    none.update_pose(0.0, 0.0, 0.0, 0.0, POSE_COV)
+    assert none.update_imu(0.1, 0.3, 1e-4) is Outcome.EMPTY       # no orientation given
+
+
+def test_a_variance_override_replaces_the_message_covariance():
+    def after_one(cfg):
+        f = started(cfg=cfg)
+        f.update_odom(0.02, (1.0, 0.0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+        return f.estimate(0.02)[0][State.VX]
+    trusting = after_one(EkfConfig.model_validate({"odom": {"gate_probability": 1.0}}))
+    overridden = after_one(EkfConfig.model_validate(
+        {"odom": {"gate_probability": 1.0, "variance_override": {"vx": 1.0}}}))
+    assert trusting > 0.95 and overridden < 0.3
+
+
+def test_imu_acceleration_drives_the_speed_when_fused():
+    cfg = EkfConfig.model_validate({"imu": {"fuse": ["yaw_rate", "ax"]},
+                                    "process_noise": {"ax": 5.0},
+                                    "initial_velocity_variance": {"vx": 0.25, "vy": 0.25,
+                                                                  "yaw_rate": 0.25, "ax": 1.0}})
+    f = started(cfg=cfg)
+    for k in range(1, 101):
+        f.update_imu(k * 0.01, 0.0, 1e-4, ax=0.5, ax_var=1e-2)
+    x, _ = f.estimate(1.0)
+    assert x[State.AX] == pytest.approx(0.5, abs=0.1)
+    assert x[State.VX] == pytest.approx(0.5, abs=0.15)       # integrated 1 s of 0.5 m/s^2
+
+
+def test_config_rejects_axes_a_sensor_cannot_measure():
+    for bad in ({"odom": {"fuse": ["x"]}}, {"imu": {"fuse": ["vx"]}},
+                {"pose": {"fuse": ["yaw_rate"]}}, {"odom": {"fuse": ["vx", "vx"]}},
+                {"odom": {"variance_override": {"yaw": 1.0}}},
+                {"odom": {"variance_floor": {"vx": 1e-3}}},          # vy, yaw_rate missing
+                {"imu": {"fuse": ["ax"]}},                          # ax could never move
+                {"initial_pose": {"source": "gps"}}):
+        with pytest.raises(ValidationError):
+            EkfConfig.model_validate(bad)

@@ -1,25 +1,42 @@
-# pose_ekf_node: per-robot planar EKF fusing leg odometry, IMU yaw rate and absolute poses.
-# Load into the node's private namespace (<node ns="go1_a" ...><rosparam file=".../ekf.yaml"/>).
+# pose_ekf_node: per-robot planar EKF fusing leg odometry, IMU and (optionally) absolute poses,
+# per sensor and per axis. Load into the node's private namespace
+# (<node ns="go1_a" ...><rosparam file=".../ekf.yaml"/>).
 # Parsed by cqtd.estimation.config.PoseEkfNodeConfig: unknown keys and out-of-range values stop
-# the node at start-up. Every key may be left out (the default below applies).
+# the node at start-up. Every key may be left out (the default below applies); a dict of
+# per-axis values (variance_floor) must name every axis of its sensor when given.
 # Units: SI (m, s, rad); variances are the squares ((m/s)^2 etc.).
+# Axis names (fuse lists and per-axis keys): x, y (m, map), yaw (rad, map), vx, vy (m/s, base),
+# yaw_rate (rad/s), ax (m/s^2, base forward).
+# The defaults suit a Go1 under CHAMP without an absolute pose: odom/raw (relayed as
+# sensors/odom) gives vx, vy, yaw_rate, imu/data (sensors/imu) the gyro's yaw rate.
 
 # Frame of odometry/filtered and the TF root. string, default "map".
 map_frame: map
 # The robot's odometry frame (TF child of map_frame). string, default "" = "<ns>/odom", derived
 # from the node's namespace (e.g. "go1_a/odom").
 odom_frame: ""
-# The robot's base frame (child_frame_id of odometry/filtered; TF child of odom_frame).
-# string, default "" = "<ns>/base_footprint".
+# The robot's base frame (child_frame_id of odometry/filtered; TF child of odom_frame). Sensor
+# frames (an IMU's frame_id, an odometry's child_frame_id) are looked up against it in TF; an
+# empty frame_id means this frame. string, default "" = "<ns>/base_footprint".
 base_frame: ""
 # Rate of odometry/filtered and the TF broadcast once initialised. Hz, default 50, range (0, 1000].
 publish_rate: 50.0
-# Diagnostics report ERROR when no absolute pose was accepted for longer than this (or none
-# since start-up). s, default 1.0, range (0, 60].
-pose_timeout: 1.0
-# Diagnostics report WARN when no leg odometry was accepted for longer than this.
+# Diagnostics WARN when no odometry was applied for longer than this (or none yet).
 # s, default 0.5, range (0, 60].
 odom_timeout: 0.5
+# Diagnostics WARN when no IMU message was applied for longer than this (or none yet), if the
+# IMU fuses any axis. s, default 0.5, range (0, 60].
+imu_timeout: 0.5
+# Diagnostics WARN when no absolute pose was applied for longer than this, once one was applied
+# (an absolute source is optional: one that never spoke is no warning). s, default 1.0,
+# range (0, 60].
+pose_timeout: 1.0
+# Diagnostics WARN when a fused axis had at least this fraction of its messages gated over the
+# last diagnostics period (1 s). fraction, default 0.5, range (0, 1].
+gated_warn_fraction: 0.5
+# A sensor -> base transform found in TF is reused this long before it is looked up again.
+# s, default 1.0, range (0, 60].
+transform_refresh: 1.0
 # Variance written for z, roll and pitch (not estimated) in the published 6x6 pose and twist
 # covariances. m^2 / rad^2, default 1000000.0 (1e6), > 0.
 unestimated_variance: 1000000.0
@@ -32,39 +49,85 @@ filter:
   # Measurements stamped more than this after the node's clock are dropped ("future").
   # s, default 0.5, range [0, 10].
   future_tolerance: 0.5
-  # Velocity variances at initialisation (the pose part comes from the first pose's covariance).
-  # (m/s)^2, (m/s)^2, (rad/s)^2; defaults 0.25 each, range (0, 100].
-  initial_velocity_variance: {vx: 0.25, vy: 0.25, wz: 0.25}
+  # Where the filter starts. An absolute pose always starts a filter that has not started.
+  initial_pose:
+    # "odometry" (default): at the first odometry message's raw pose (map coincides with the
+    # odometry frame until an absolute pose anchors it); "param": at x, y, yaw below, on the
+    # first odometry message; "absolute": wait for the first absolute pose (nothing is published
+    # before it).
+    source: odometry
+    # Start pose in map_frame for source "param": m, m, rad; defaults 0, 0, 0.
+    x: 0.0
+    y: 0.0
+    yaw: 0.0
+    # Initial pose variances (sources odometry and param): m^2, m^2, rad^2; defaults 1e-4 each.
+    variance: {x: 1.0e-4, y: 1.0e-4, yaw: 1.0e-4}
+  # Twist variances at initialisation. (m/s)^2, (m/s)^2, (rad/s)^2 (defaults 0.25, range
+  # (0, 100]) and (m/s^2)^2 for ax (default 0, range [0, 100]).
+  initial_velocity_variance: {vx: 0.25, vy: 0.25, yaw_rate: 0.25, ax: 0.0}
   # Process noise densities q of the constant-body-twist model: predicting dt seconds adds
   # diag(q) * dt to the covariance. x, y: m^2/s (slip), yaw: rad^2/s, vx, vy: (m/s)^2/s and
-  # wz: (rad/s)^2/s (how fast the twist may change). Range [0, 100] each.
-  # Defaults: x 0.01, y 0.01, yaw 0.005, vx 0.5, vy 0.5, wz 0.5.
-  process_noise: {x: 0.01, y: 0.01, yaw: 0.005, vx: 0.5, vy: 0.5, wz: 0.5}
-  # Leg odometry (sensors/odom, nav_msgs/Odometry): fuses twist.linear.x, twist.linear.y,
-  # twist.angular.z (body frame) with the message's twist covariance (rows/cols 0, 1, 5).
+  # yaw_rate: (rad/s)^2/s (how fast the twist may change), ax: (m/s^2)^2/s. Range [0, 100] each
+  # (ax [0, 1000]). Defaults: x 0.01, y 0.01, yaw 0.005, vx 0.5, vy 0.5, yaw_rate 0.5, ax 0
+  # (a_x stays 0; set it > 0, e.g. 5.0, when the IMU fuses ax).
+  process_noise: {x: 0.01, y: 0.01, yaw: 0.005, vx: 0.5, vy: 0.5, yaw_rate: 0.5, ax: 0.0}
+  # Every sensor below has:
+  #   fuse: the axes it fuses, a subset of those it measures ([] = not used, not subscribed).
+  #   gating: "axis" = each fused axis passes its own chi-square(1) gate and the passing ones are
+  #     fused (wheels slip: the odometry's yaw rate is gated, its forward speed kept); "message"
+  #     = all fused axes pass or fail together (chi-square with dof = their number).
+  #   gate_probability: chi-square probability of the gate; larger = more permissive, 1.0
+  #     disables gating. Range (0, 1].
+  #   variance_floor: per axis, the lowest variance used (raised where the message's diagonal is
+  #     smaller; drivers' all-zero covariances become this). > 0 each; every measured axis named.
+  #   variance_override: per axis, a variance that replaces the message's (and its
+  #     correlations), for drivers whose covariances do not match the truth. > 0; default {}.
+  # Leg odometry (sensors/odom, nav_msgs/Odometry): twist.linear.x/.y and twist.angular.z, in its
+  # child_frame_id (moved into base_frame through TF), with the twist covariance; the raw pose
+  # gives the odom -> base TF (and the start, for initial_pose.source odometry).
   odom:
-    # Chi-square probability of the Mahalanobis gate (3 dof); larger = more permissive, 1.0
-    # disables gating. default 0.999, range (0, 1].
+    # Subset of [vx, vy, yaw_rate]; default all three.
+    fuse: [vx, vy, yaw_rate]
+    # default axis.
+    gating: axis
+    # default 0.999.
     gate_probability: 0.999
-    # Lower bounds of the measurement variances (raised where the message's diagonal is smaller;
-    # an all-zero covariance becomes this). (m/s)^2, (m/s)^2, (rad/s)^2; defaults 2.5e-3 each, > 0.
-    variance_floor: {vx: 2.5e-3, vy: 2.5e-3, wz: 2.5e-3}
-  # IMU (sensors/imu, sensor_msgs/Imu): fuses angular_velocity.z, and the orientation's yaw when
-  # use_orientation is true (and orientation_covariance[0] != -1).
+    # (m/s)^2, (m/s)^2, (rad/s)^2; defaults 2.5e-3 each.
+    variance_floor: {vx: 2.5e-3, vy: 2.5e-3, yaw_rate: 2.5e-3}
+    # default {} (the message's covariance).
+    variance_override: {}
+  # IMU (sensors/imu, sensor_msgs/Imu) in its frame_id (rotated into base_frame through TF):
+  # yaw_rate = angular velocity about base z; yaw = the base's heading from the orientation
+  # (skipped when orientation_covariance[0] == -1); ax = linear acceleration along base x.
   imu:
-    # Chi-square probability of the gate (1 or 2 dof). default 0.999, range (0, 1].
+    # Subset of [yaw, yaw_rate, ax]; default [yaw_rate]. Fuse yaw only when the IMU's heading
+    # reference is the map's (a calibrated magnetometer): a Go1's IMU yaw drifts.
+    fuse: [yaw_rate]
+    # default axis.
+    gating: axis
+    # default 0.999.
     gate_probability: 0.999
-    # Fuse the orientation's yaw as absolute map yaw: only if the IMU's heading reference is the
-    # map's (a calibrated magnetometer). A Go1's IMU yaw drifts: default false.
-    use_orientation: false
-    # Lower bound of the yaw-rate variance. (rad/s)^2, default 1.0e-4, > 0.
-    yaw_rate_variance_floor: 1.0e-4
-    # Lower bound of the orientation-yaw variance. rad^2, default 1.0e-3, > 0.
-    yaw_variance_floor: 1.0e-3
-  # Absolute pose (pose, geometry_msgs/PoseWithCovarianceStamped in map_frame): fuses x, y, yaw
-  # with the message's covariance (rows/cols 0, 1, 5). The first one initialises the filter.
+    # rad^2, (rad/s)^2, (m/s^2)^2; defaults 1e-3, 1e-4, 1e-2.
+    variance_floor: {yaw: 1.0e-3, yaw_rate: 1.0e-4, ax: 1.0e-2}
+    # default {}.
+    variance_override: {}
+    # Subtract gravity (9.80665 m/s^2, through the IMU's orientation when it has one, else for a
+    # level base) from the acceleration before fusing ax. bool, default true.
+    remove_gravity: true
+  # Absolute pose (pose, geometry_msgs/PoseWithCovarianceStamped in map_frame; optional):
+  # x, y, yaw with the pose covariance (rows/cols 0, 1, 5).
   pose:
-    # Chi-square probability of the gate (3 dof). default 0.999, range (0, 1].
+    # Subset of [x, y, yaw]; default all three.
+    fuse: [x, y, yaw]
+    # default message (a wrong fix is wrong as a whole).
+    gating: message
+    # default 0.999.
     gate_probability: 0.999
-    # Lower bounds of the measurement variances. m^2, m^2, rad^2; defaults 1e-4, 1e-4, 3e-4, > 0.
+    # m^2, m^2, rad^2; defaults 1e-4, 1e-4, 3e-4.
     variance_floor: {x: 1.0e-4, y: 1.0e-4, yaw: 3.0e-4}
+    # default {}.
+    variance_override: {}
+    # A filter started without an absolute pose (initial_pose.source odometry or param) takes
+    # its first valid absolute pose as its pose, ungated: map -> odom jumps once onto the
+    # absolute frame, odom -> base does not. bool, default true.
+    anchor: true

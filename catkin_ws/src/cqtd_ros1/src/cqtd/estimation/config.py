@@ -1,12 +1,31 @@
 """Configuration of the pose filter and of ``pose_ekf_node`` (config/ekf.yaml), validated once.
 
-All variances are in SI units squared (m^2, rad^2, (m/s)^2, (rad/s)^2); process-noise densities
-are variance growth per second of prediction (see ``ProcessNoise``).
+All variances are in SI units squared (m^2, rad^2, (m/s)^2, (rad/s)^2, (m/s^2)^2); process-noise
+densities are variance growth per second of prediction (see ``ProcessNoise``).
+
+Axes (``AXES``, the names used in every per-axis key): ``x``, ``y`` (m, map), ``yaw`` (rad, map),
+``vx``, ``vy`` (m/s, base frame), ``yaw_rate`` (rad/s), ``ax`` (m/s^2, base forward). Each sensor
+fuses the axes listed in its ``fuse`` (like robot_localization's ``odom0_config``) out of those it
+can measure (``SENSOR_AXES``).
 """
 
-from pydantic import Field
+from typing import ClassVar, Dict, List, Literal, Tuple
+
+from pydantic import Field, field_validator, model_validator
 
 from cqtd.config import StrictModel
+
+AxisName = Literal["x", "y", "yaw", "vx", "vy", "yaw_rate", "ax"]
+#: Every axis a sensor may fuse, in state order.
+AXES: Tuple[str, ...] = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "ax")
+#: The axes each sensor can measure (its ``fuse`` list is a subset).
+SENSOR_AXES: Dict[str, Tuple[str, ...]] = {
+    "odom": ("vx", "vy", "yaw_rate"),
+    "imu": ("yaw", "yaw_rate", "ax"),
+    "pose": ("x", "y", "yaw"),
+}
+#: The largest variance accepted in any per-axis key (m^2 .. (m/s^2)^2).
+MAX_VARIANCE = 1.0e4
 
 
 class ProcessNoise(StrictModel):
@@ -19,58 +38,148 @@ class ProcessNoise(StrictModel):
     yaw: float = Field(default=0.005, ge=0.0, le=100.0, description="rad^2/s")
     vx: float = Field(default=0.5, ge=0.0, le=100.0, description="(m/s)^2/s, body forward speed")
     vy: float = Field(default=0.5, ge=0.0, le=100.0, description="(m/s)^2/s, body lateral speed")
-    wz: float = Field(default=0.5, ge=0.0, le=100.0, description="(rad/s)^2/s, yaw rate")
+    yaw_rate: float = Field(default=0.5, ge=0.0, le=100.0, description="(rad/s)^2/s, yaw rate")
+    ax: float = Field(default=0.0, ge=0.0, le=1000.0,
+                      description="(m/s^2)^2/s, forward acceleration; 0 keeps ax at zero (set it "
+                                  "> 0 when a sensor fuses ax)")
 
 
-class TwistVariance(StrictModel):
-    """A variance per body twist component."""
+class VelocityVariance(StrictModel):
+    """Initial variances of the twist part of the state."""
 
     vx: float = Field(gt=0.0, le=100.0, description="(m/s)^2")
     vy: float = Field(gt=0.0, le=100.0, description="(m/s)^2")
-    wz: float = Field(gt=0.0, le=100.0, description="(rad/s)^2")
+    yaw_rate: float = Field(gt=0.0, le=100.0, description="(rad/s)^2")
+    ax: float = Field(default=0.0, ge=0.0, le=100.0,
+                      description="(m/s^2)^2; 0 with process_noise.ax 0 keeps ax at zero")
 
 
 class PoseVariance(StrictModel):
     """A variance per planar pose component."""
 
-    x: float = Field(gt=0.0, le=1.0e4, description="m^2")
-    y: float = Field(gt=0.0, le=1.0e4, description="m^2")
+    x: float = Field(gt=0.0, le=MAX_VARIANCE, description="m^2")
+    y: float = Field(gt=0.0, le=MAX_VARIANCE, description="m^2")
     yaw: float = Field(gt=0.0, le=100.0, description="rad^2")
 
 
-class OdomSensor(StrictModel):
-    """Leg odometry twist (v_x, v_y, omega in the body frame)."""
+class InitialPose(StrictModel):
+    """Where the filter starts (an absolute pose always initialises a filter that has not
+    started; ``source`` says what happens before one arrives)."""
 
+    source: Literal["odometry", "param", "absolute"] = Field(
+        default="odometry",
+        description="odometry: at the first odometry message's raw pose (map = the odometry "
+                    "frame until an absolute pose anchors it); param: at (x, y, yaw) below, on "
+                    "the first odometry message; absolute: wait for the first absolute pose")
+    x: float = Field(default=0.0, ge=-1.0e6, le=1.0e6, description="m, map (source param)")
+    y: float = Field(default=0.0, ge=-1.0e6, le=1.0e6, description="m, map (source param)")
+    yaw: float = Field(default=0.0, ge=-10.0, le=10.0, description="rad, map (source param)")
+    variance: PoseVariance = Field(
+        default=PoseVariance(x=1.0e-4, y=1.0e-4, yaw=1.0e-4),
+        description="initial pose variances (sources odometry and param)")
+
+
+def _axis_dict(sensor: str, name: str, values: Dict[str, float]) -> Dict[str, float]:
+    bad = sorted(set(values) - set(SENSOR_AXES[sensor]))
+    if bad:
+        raise ValueError("%s.%s: %s cannot measure %s (it measures %s)"
+                         % (sensor, name, sensor, bad, list(SENSOR_AXES[sensor])))
+    for axis, v in values.items():
+        if not 0.0 < v <= MAX_VARIANCE:
+            raise ValueError("%s.%s.%s: %r is not in (0, %g]" % (sensor, name, axis, v,
+                                                                  MAX_VARIANCE))
+    return values
+
+
+class SensorConfig(StrictModel):
+    """What one sensor fuses and how it is gated; subclasses fix the sensor and its defaults."""
+
+    SENSOR: ClassVar[str] = ""
+
+    fuse: List[AxisName] = Field(description="axes fused (a subset of the sensor's; [] = off)")
+    gating: Literal["axis", "message"] = Field(
+        default="axis",
+        description="axis: each fused axis is gated on its own (1 dof) and the passing axes are "
+                    "fused; message: the fused axes pass or fail together (dof = their number)")
     gate_probability: float = Field(
         default=0.999, gt=0.0, le=1.0,
         description="chi-square probability of the Mahalanobis gate (1.0 disables the gate)")
-    variance_floor: TwistVariance = Field(
-        default=TwistVariance(vx=2.5e-3, vy=2.5e-3, wz=2.5e-3),
-        description="lower bound added onto the message's twist covariance diagonal")
+    variance_floor: Dict[AxisName, float] = Field(
+        description="lower bound per axis raised onto the message's variance (an all-zero "
+                    "covariance becomes this)")
+    variance_override: Dict[AxisName, float] = Field(
+        default_factory=dict,
+        description="per axis: replaces the message's variance (and its correlations) when set")
+
+    @field_validator("fuse")
+    @classmethod
+    def _fuse_known(cls, v: List[str]) -> List[str]:
+        allowed = SENSOR_AXES[cls.SENSOR]
+        bad = [a for a in v if a not in allowed]
+        if bad:
+            raise ValueError("%s cannot fuse %s (it measures %s)" % (cls.SENSOR, bad, list(allowed)))
+        if len(set(v)) != len(v):
+            raise ValueError("%s.fuse lists an axis twice: %s" % (cls.SENSOR, v))
+        return v
+
+    @field_validator("variance_floor")
+    @classmethod
+    def _floor_known(cls, v: Dict[str, float]) -> Dict[str, float]:
+        v = _axis_dict(cls.SENSOR, "variance_floor", v)
+        missing = [a for a in SENSOR_AXES[cls.SENSOR] if a not in v]
+        if missing:
+            raise ValueError("%s.variance_floor: missing %s" % (cls.SENSOR, missing))
+        return v
+
+    @field_validator("variance_override")
+    @classmethod
+    def _override_known(cls, v: Dict[str, float]) -> Dict[str, float]:
+        return _axis_dict(cls.SENSOR, "variance_override", v)
+
+    def fused_axes(self) -> Tuple[str, ...]:
+        """The fused axes in state order."""
+        return tuple(a for a in AXES if a in self.fuse)
 
 
-class ImuSensor(StrictModel):
-    """IMU yaw rate (angular_velocity.z) and, optionally, orientation yaw."""
+class OdomSensor(SensorConfig):
+    """Leg odometry twist (nav_msgs/Odometry twist, in its child_frame_id)."""
 
-    gate_probability: float = Field(default=0.999, gt=0.0, le=1.0,
-                                    description="chi-square probability of the gate")
-    use_orientation: bool = Field(
-        default=False,
-        description="also fuse the IMU orientation's yaw as absolute map yaw (only if the IMU's "
-                    "heading reference is the map's, e.g. a calibrated magnetometer)")
-    yaw_rate_variance_floor: float = Field(default=1.0e-4, gt=0.0, le=100.0,
-                                           description="(rad/s)^2")
-    yaw_variance_floor: float = Field(default=1.0e-3, gt=0.0, le=100.0, description="rad^2")
+    SENSOR: ClassVar[str] = "odom"
+    fuse: List[AxisName] = Field(default=["vx", "vy", "yaw_rate"],
+                                 description="subset of vx, vy, yaw_rate")
+    variance_floor: Dict[AxisName, float] = Field(
+        default={"vx": 2.5e-3, "vy": 2.5e-3, "yaw_rate": 2.5e-3},
+        description="(m/s)^2, (m/s)^2, (rad/s)^2")
 
 
-class PoseSensor(StrictModel):
+class ImuSensor(SensorConfig):
+    """IMU (sensor_msgs/Imu in its frame_id): yaw rate, orientation yaw, forward acceleration."""
+
+    SENSOR: ClassVar[str] = "imu"
+    fuse: List[AxisName] = Field(default=["yaw_rate"], description="subset of yaw, yaw_rate, ax")
+    variance_floor: Dict[AxisName, float] = Field(
+        default={"yaw": 1.0e-3, "yaw_rate": 1.0e-4, "ax": 1.0e-2},
+        description="rad^2, (rad/s)^2, (m/s^2)^2")
+    remove_gravity: bool = Field(
+        default=True,
+        description="subtract gravity from the acceleration (through the IMU's orientation "
+                    "when it has one, else for a level base) before fusing ax")
+
+
+class PoseSensor(SensorConfig):
     """Absolute pose (x, y, yaw in map)."""
 
-    gate_probability: float = Field(default=0.999, gt=0.0, le=1.0,
-                                    description="chi-square probability of the gate")
-    variance_floor: PoseVariance = Field(
-        default=PoseVariance(x=1.0e-4, y=1.0e-4, yaw=3.0e-4),
-        description="lower bound added onto the message's pose covariance diagonal")
+    SENSOR: ClassVar[str] = "pose"
+    fuse: List[AxisName] = Field(default=["x", "y", "yaw"], description="subset of x, y, yaw")
+    gating: Literal["axis", "message"] = Field(
+        default="message", description="a wrong position fix is wrong as a whole")
+    variance_floor: Dict[AxisName, float] = Field(
+        default={"x": 1.0e-4, "y": 1.0e-4, "yaw": 3.0e-4}, description="m^2, m^2, rad^2")
+    anchor: bool = Field(
+        default=True,
+        description="a filter started without an absolute pose (initial_pose.source odometry "
+                    "or param) takes its first valid absolute pose as the pose, ungated: "
+                    "map -> odom jumps once, odom -> base does not")
 
 
 class EkfConfig(StrictModel):
@@ -83,13 +192,23 @@ class EkfConfig(StrictModel):
     future_tolerance: float = Field(
         default=0.5, ge=0.0, le=10.0,
         description="s; measurements stamped further than this after `now` are dropped")
-    initial_velocity_variance: TwistVariance = Field(
-        default=TwistVariance(vx=0.25, vy=0.25, wz=0.25),
-        description="velocity variances at initialisation (the pose part comes from the pose)")
+    initial_pose: InitialPose = InitialPose()
+    initial_velocity_variance: VelocityVariance = Field(
+        default=VelocityVariance(vx=0.25, vy=0.25, yaw_rate=0.25),
+        description="twist variances at initialisation")
     process_noise: ProcessNoise = ProcessNoise()
     odom: OdomSensor = OdomSensor()
     imu: ImuSensor = ImuSensor()
     pose: PoseSensor = PoseSensor()
+
+    @model_validator(mode="after")
+    def _ax_observable(self) -> "EkfConfig":
+        fuses_ax = "ax" in self.imu.fuse
+        if fuses_ax and self.process_noise.ax <= 0.0 and self.initial_velocity_variance.ax <= 0.0:
+            raise ValueError("imu.fuse has ax but process_noise.ax and "
+                             "initial_velocity_variance.ax are 0 (ax would stay 0): set "
+                             "process_noise.ax > 0")
+        return self
 
 
 class PoseEkfNodeConfig(StrictModel):
@@ -100,12 +219,25 @@ class PoseEkfNodeConfig(StrictModel):
     base_frame: str = Field(default="", description='"" -> "<ns>/base_footprint"')
     publish_rate: float = Field(default=50.0, gt=0.0, le=1000.0,
                                 description="Hz, odometry/filtered and TF")
-    pose_timeout: float = Field(
-        default=1.0, gt=0.0, le=60.0,
-        description="s without an accepted absolute pose before diagnostics report ERROR")
     odom_timeout: float = Field(
         default=0.5, gt=0.0, le=60.0,
-        description="s without accepted leg odometry before diagnostics report WARN")
+        description="s without accepted odometry before diagnostics report WARN")
+    imu_timeout: float = Field(
+        default=0.5, gt=0.0, le=60.0,
+        description="s without an accepted IMU message before diagnostics report WARN (only "
+                    "when the IMU fuses an axis)")
+    pose_timeout: float = Field(
+        default=1.0, gt=0.0, le=60.0,
+        description="s without an accepted absolute pose, once one was accepted, before "
+                    "diagnostics report WARN (an absolute source that never spoke is fine)")
+    gated_warn_fraction: float = Field(
+        default=0.5, gt=0.0, le=1.0,
+        description="diagnostics WARN when a fused axis had at least this fraction of its "
+                    "messages gated in the last period")
+    transform_refresh: float = Field(
+        default=1.0, gt=0.0, le=60.0,
+        description="s a looked-up sensor -> base transform is reused before it is looked up "
+                    "again")
     unestimated_variance: float = Field(
         default=1.0e6, gt=0.0,
         description="variance written for z, roll, pitch (not estimated) in the 6x6 covariances")

@@ -1,27 +1,40 @@
-"""A planar EKF fusing leg odometry, IMU yaw rate and absolute poses, robust to late measurements.
+"""A planar EKF fusing leg odometry, IMU and absolute poses per axis, robust to late measurements.
 
-State (``State``, shape [6]): map-frame pose x (m), y (m), yaw (rad, wrapped to [-pi, pi)) and
-the body-frame twist v_x (m/s, forward), v_y (m/s, left), omega (rad/s). Covariance P: [6, 6] in
-the same order and units.
+State (``State``, shape [7]): map-frame pose x (m), y (m), yaw (rad, wrapped to [-pi, pi)), the
+base-frame twist v_x (m/s, forward), v_y (m/s, left), omega (rad/s) and the forward acceleration
+a_x (m/s^2). Covariance P: [7, 7] in the same order and units.
 
 Process model (constant body twist, first order over dt seconds)::
 
-    x'   = x + (v_x cos yaw - v_y sin yaw) dt        v_x' = v_x
-    y'   = y + (v_x sin yaw + v_y cos yaw) dt        v_y' = v_y
-    yaw' = yaw + omega dt                            omega' = omega
+    x'   = x + (v_x cos yaw - v_y sin yaw) dt        v_x' = v_x + a_x dt
+    y'   = y + (v_x sin yaw + v_y cos yaw) dt        v_y' = v_y,  omega' = omega
+    yaw' = yaw + omega dt                            a_x' = a_x
     P'   = F P F^T + diag(q) dt                      (q: ``ProcessNoise``, variance per second)
 
-Measurements (each linear in the state; angle residuals wrapped to [-pi, pi)):
+With the default ``process_noise.ax = 0`` and initial a_x variance 0, a_x stays exactly 0 and
+the model is the constant-twist one.
 
-- ``update_odom``: z = (v_x, v_y, omega), body frame, covariance [3, 3];
-- ``update_imu``: z = omega (rad/s), plus map yaw if given and ``imu.use_orientation``;
-- ``update_pose``: z = (x, y, yaw) in map, covariance [3, 3]; the first one initialises the filter.
+Measurements are direct observations of state components (angle residuals wrapped): each
+sensor offers the axes it measures and fuses those listed in its config's ``fuse``
+(``cqtd.estimation.config.SENSOR_AXES``):
 
-A measurement covariance gets the sensor's ``variance_floor`` added onto its diagonal where its
-diagonal is smaller (zero covariances, as many drivers publish, become the floor). A measurement
-whose squared Mahalanobis distance y^T S^-1 y exceeds the chi-square quantile of the sensor's
-``gate_probability`` (degrees of freedom = its size) is *gated*: counted, and the state is left
-unchanged. NaN/inf anywhere is *invalid*. Measurements may arrive late: the filter keeps every
+- ``update_odom``: (v_x, v_y, omega) in the base frame, covariance [3, 3]; its raw pose starts
+  the filter when ``initial_pose.source`` is ``odometry`` (``param``: at the configured pose);
+- ``update_imu``: omega (rad/s), optionally the base's heading (rad) and a_x (m/s^2);
+- ``update_pose``: (x, y, yaw) in map, covariance [3, 3]; it initialises a filter that has not
+  started, and (``pose.anchor``) the first one after a start without an absolute pose moves the
+  pose onto it ungated (one jump of map -> odom).
+
+Readings in another frame are brought into base by ``cqtd.estimation.frames`` first.
+
+A measurement covariance gets the sensor's per-axis ``variance_override`` (replacing the
+message's variance and its correlations) and then ``variance_floor`` (raised where the diagonal
+is smaller). Gating (``gating``): ``axis`` compares each fused axis' squared Mahalanobis distance
+y_i^2 / S_ii with the chi-square(1) quantile of ``gate_probability`` and fuses the axes that
+pass (a slipping wheel's yaw rate is rejected, its forward speed kept: outcome *partial*);
+``message`` compares y^T S^-1 y with the chi-square(k) quantile and fuses all or none. A
+measurement with every fused axis gated is *gated*: counted, the state is left unchanged.
+NaN/inf in a fused value is *invalid*. Measurements may arrive late: the filter keeps every
 measurement of the last ``history_length`` seconds with the posterior after it; a late one is
 inserted at its stamp and the later ones are re-applied (replay), so the result equals in-order
 processing. Older ones are dropped (*late*), never applied out of order. Every call takes the
@@ -30,16 +43,15 @@ measurement's stamp (s) and, optionally, ``now`` (s) -- the filter never reads a
 
 import bisect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
 from cqtd.angles import wrap_angle
-from cqtd.estimation.config import EkfConfig
+from cqtd.estimation.config import AXES, EkfConfig, SensorConfig
 
 
 class State(IntEnum):
@@ -51,9 +63,13 @@ class State(IntEnum):
     VX = 3    # m/s, body forward
     VY = 4    # m/s, body left
     WZ = 5    # rad/s, yaw rate
+    AX = 6    # m/s^2, body forward acceleration
 
 
 DIM = len(State)
+#: The state index of each axis name (config/``AXES``).
+AXIS_STATE: Dict[str, State] = dict(zip(AXES, State))
+ANGLE_AXES = ("yaw",)
 
 
 class Sensor(str, Enum):
@@ -65,27 +81,37 @@ class Sensor(str, Enum):
 class Outcome(str, Enum):
     """What became of one measurement."""
 
-    ACCEPTED = "accepted"          # applied (in order, or inserted by replay)
-    GATED = "gated"                # Mahalanobis gate rejected it; state unchanged
+    ACCEPTED = "accepted"          # every fused axis applied (in order, or inserted by replay)
+    PARTIAL = "partial"            # some fused axes gated, the others applied
+    GATED = "gated"                # every fused axis gated; state unchanged
     LATE = "late"                  # older than the history buffer (or the initialisation)
     FUTURE = "future"              # stamped more than future_tolerance after now
     INVALID = "invalid"            # NaN/inf value, stamp or covariance, or a bad covariance
-    UNINITIALISED = "uninitialised"  # no absolute pose yet: odometry and IMU wait for one
+    UNINITIALISED = "uninitialised"  # the filter has not started: nothing to fuse into
+    EMPTY = "empty"                # the message carries none of the axes the sensor fuses
+    NO_TRANSFORM = "no_transform"  # (counted by the adapter) its frame has no transform to base
 
 
 @dataclass
 class SensorStats:
     """Counters of one sensor (every measurement lands in exactly one outcome counter; ``replayed``
-    additionally counts the accepted or gated ones that arrived late and were inserted)."""
+    additionally counts the applied or gated ones that arrived late and were inserted).
+    ``axis_gated`` / ``axis_fused`` count, per fused axis, the measurements in which it was gated
+    or applied (at arrival)."""
 
     accepted: int = 0
+    partial: int = 0
     gated: int = 0
     late: int = 0
     future: int = 0
     invalid: int = 0
     uninitialised: int = 0
+    empty: int = 0
+    no_transform: int = 0
     replayed: int = 0
     last_accepted_stamp: Optional[float] = None
+    axis_gated: Dict[str, int] = field(default_factory=dict)
+    axis_fused: Dict[str, int] = field(default_factory=dict)
 
     def count(self, outcome: Outcome) -> None:
         setattr(self, outcome.value, getattr(self, outcome.value) + 1)
@@ -94,7 +120,8 @@ class SensorStats:
 @dataclass(frozen=True, eq=False)
 class Measurement:
     """One linear measurement: z [k] of the state components ``index`` with covariance r [k, k];
-    components listed in ``angles`` have wrapped residuals."""
+    components listed in ``angles`` have wrapped residuals. ``anchor``: set the pose components
+    to z (ungated) instead of an update."""
 
     sensor: Sensor
     stamp: float
@@ -102,15 +129,11 @@ class Measurement:
     r: np.ndarray
     index: Tuple[int, ...]
     angles: Tuple[int, ...] = ()   # positions within z
+    per_axis: bool = True
+    anchor: bool = False
 
-    def jacobian(self) -> np.ndarray:
-        """H, shape [k, 6]."""
-        h = np.zeros((len(self.index), DIM))
-        h[np.arange(len(self.index)), list(self.index)] = 1.0
-        return h
-
-    def residual(self, z: np.ndarray, hx: np.ndarray) -> np.ndarray:
-        y = np.asarray(z, dtype=np.float64) - hx
+    def residual(self, hx: np.ndarray) -> np.ndarray:
+        y = self.z - hx
         for i in self.angles:
             y[i] = wrap_angle(y[i])
         return y
@@ -118,37 +141,28 @@ class Measurement:
 
 @dataclass(eq=False)
 class _Entry:
-    """A measurement in the history, with the filter's time, state and covariance after it."""
+    """A measurement in the history, with the state and covariance after it and which of its
+    axes were applied."""
 
     meas: Measurement
     x: np.ndarray
     p: np.ndarray
-    accepted: bool
-
-
-class _PlanarEkf(ExtendedKalmanFilter):
-    """filterpy's EKF with the constant-body-twist motion model as its state transition."""
-
-    def __init__(self) -> None:
-        super().__init__(dim_x=DIM, dim_z=1)
-        self.dt = 0.0
-
-    def predict_x(self, u=0) -> None:
-        self.x = propagate(self.x[:, 0], self.dt)[:, None]
+    applied: Tuple[bool, ...]
 
 
 def propagate(x: np.ndarray, dt: float) -> np.ndarray:
-    """The motion model f(x, dt): shape [6] -> [6], yaw wrapped."""
+    """The motion model f(x, dt): shape [7] -> [7], yaw wrapped."""
     out = np.array(x, dtype=np.float64)
     c, s = math.cos(x[State.YAW]), math.sin(x[State.YAW])
     out[State.X] += (x[State.VX] * c - x[State.VY] * s) * dt
     out[State.Y] += (x[State.VX] * s + x[State.VY] * c) * dt
     out[State.YAW] = wrap_angle(x[State.YAW] + x[State.WZ] * dt)
+    out[State.VX] += x[State.AX] * dt
     return out
 
 
 def transition_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
-    """F = df/dx at x, shape [6, 6]."""
+    """F = df/dx at x, shape [7, 7]."""
     c, s = math.cos(x[State.YAW]), math.sin(x[State.YAW])
     vx, vy = x[State.VX], x[State.VY]
     f = np.eye(DIM)
@@ -159,6 +173,7 @@ def transition_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
     f[State.Y, State.VX] = s * dt
     f[State.Y, State.VY] = c * dt
     f[State.YAW, State.WZ] = dt
+    f[State.VX, State.AX] = dt
     return f
 
 
@@ -170,6 +185,13 @@ def floored(cov: np.ndarray, floor: Sequence[float]) -> np.ndarray:
     return c + np.diag(lift)
 
 
+def _gate_thresholds(probability: float) -> Dict[int, float]:
+    """Chi-square gate thresholds per dof (1..3); probability 1 disables gating."""
+    if probability >= 1.0:
+        return {k: math.inf for k in (1, 2, 3)}
+    return {k: float(chi2.ppf(probability, k)) for k in (1, 2, 3)}
+
+
 class PoseFilter:
     """The per-robot pose filter. See the module docstring for the model and the outcomes.
 
@@ -179,16 +201,17 @@ class PoseFilter:
     def __init__(self, cfg: EkfConfig) -> None:
         self.cfg = cfg
         q = cfg.process_noise
-        self._q = np.array([q.x, q.y, q.yaw, q.vx, q.vy, q.wz])
-        self._gate = {Sensor.ODOM: _threshold(cfg.odom.gate_probability),
-                      Sensor.IMU: _threshold(cfg.imu.gate_probability),
-                      Sensor.POSE: _threshold(cfg.pose.gate_probability)}
-        self._kf = _PlanarEkf()
+        self._q = np.array([q.x, q.y, q.yaw, q.vx, q.vy, q.yaw_rate, q.ax])
+        self._sensor_cfg: Dict[Sensor, SensorConfig] = {
+            Sensor.ODOM: cfg.odom, Sensor.IMU: cfg.imu, Sensor.POSE: cfg.pose}
+        self._gate = {s: _gate_thresholds(c.gate_probability)
+                      for s, c in self._sensor_cfg.items()}
         self.stats: Dict[Sensor, SensorStats] = {s: SensorStats() for s in Sensor}
         # The oldest posterior still needed (initialisation or the last pruned measurement), then
         # the history, sorted by stamp (stable: equal stamps keep arrival order).
         self._base: Optional[Tuple[float, np.ndarray, np.ndarray]] = None
         self._history: List[_Entry] = []
+        self._absolute = False      # an absolute pose initialised, anchored or was fused
 
     # --- state -------------------------------------------------------------------------------
     @property
@@ -196,11 +219,20 @@ class PoseFilter:
         return self._base is not None
 
     @property
+    def has_absolute(self) -> bool:
+        """True once an absolute pose initialised or anchored the filter, or was fused."""
+        return self._absolute
+
+    @property
     def time(self) -> Optional[float]:
         """Stamp (s) of the newest measurement applied, or None before initialisation."""
         if self._history:
             return self._history[-1].meas.stamp
         return self._base[0] if self._base is not None else None
+
+    def fuses(self, sensor: Sensor) -> Tuple[str, ...]:
+        """The axes ``sensor`` fuses (config order: state order)."""
+        return self._sensor_cfg[sensor].fused_axes()
 
     def _latest(self) -> Tuple[float, np.ndarray, np.ndarray]:
         if self._history:
@@ -210,112 +242,188 @@ class PoseFilter:
         return self._base
 
     def estimate(self, now: float) -> Tuple[np.ndarray, np.ndarray]:
-        """(state [6], covariance [6, 6]) predicted to ``now`` (s) from the newest measurement;
+        """(state [7], covariance [7, 7]) predicted to ``now`` (s) from the newest measurement;
         the filter itself is not changed. ``now`` before the newest stamp gives that posterior.
         Raises RuntimeError before initialisation."""
         if self._base is None:
-            raise RuntimeError("PoseFilter.estimate: not initialised (no absolute pose yet)")
+            raise RuntimeError("PoseFilter.estimate: not initialised")
         t, x, p = self._latest()
         return self._predict(x, p, max(0.0, now - t))
 
     def staleness(self, now: float) -> Dict[Sensor, Optional[float]]:
-        """Per sensor, ``now`` minus the stamp of its last accepted measurement (s; None: never)."""
+        """Per sensor, ``now`` minus the stamp of its last applied measurement (s; None: never)."""
         return {s: (None if st.last_accepted_stamp is None else now - st.last_accepted_stamp)
                 for s, st in self.stats.items()}
 
     def reset(self) -> None:
-        """Forget the state and the history (counters are kept); the next pose re-initialises."""
+        """Forget the state and the history (counters are kept); the filter starts again as
+        configured (``initial_pose``)."""
         self._base = None
         self._history = []
+        self._absolute = False
+
+    def count(self, sensor: Sensor, outcome: Outcome) -> None:
+        """Count a measurement the adapter could not hand in (e.g. ``NO_TRANSFORM``)."""
+        self.stats[sensor].count(outcome)
 
     # --- measurements ------------------------------------------------------------------------
     def update_odom(self, stamp: float, twist: Sequence[float], cov: np.ndarray,
-                    now: Optional[float] = None) -> Outcome:
-        """Leg odometry: ``twist`` = (v_x m/s, v_y m/s, omega rad/s) in the body frame, ``cov``
-        its [3, 3] covariance (zeros allowed: the floor applies)."""
-        f = self.cfg.odom.variance_floor
-        return self._submit(Sensor.ODOM, stamp, twist, cov, (f.vx, f.vy, f.wz),
-                            (State.VX, State.VY, State.WZ), (), now)
+                    now: Optional[float] = None,
+                    pose: Optional[Sequence[float]] = None) -> Outcome:
+        """Leg odometry: ``twist`` = (v_x m/s, v_y m/s, omega rad/s) in the base frame, ``cov``
+        its [3, 3] covariance (zeros allowed: the floor applies). ``pose``: the odometry's raw
+        pose (x m, y m, yaw rad in its odom frame); the first one starts the filter when
+        ``initial_pose.source`` is ``odometry``."""
+        start = None
+        if self._base is None:
+            ip = self.cfg.initial_pose
+            if ip.source == "param":
+                start = (ip.x, ip.y, ip.yaw)
+            elif ip.source == "odometry" and pose is not None:
+                start = tuple(float(v) for v in pose)
+        return self._submit(Sensor.ODOM, stamp, ("vx", "vy", "yaw_rate"), twist, cov, now, start)
 
     def update_imu(self, stamp: float, yaw_rate: float, yaw_rate_var: float,
                    yaw: Optional[float] = None, yaw_var: float = 0.0,
-                   now: Optional[float] = None) -> Outcome:
-        """IMU: ``yaw_rate`` (rad/s) with variance ``yaw_rate_var`` ((rad/s)^2); ``yaw`` (rad, map)
-        with ``yaw_var`` is fused too when given and ``imu.use_orientation`` is set."""
-        c = self.cfg.imu
-        if yaw is not None and c.use_orientation:
-            return self._submit(Sensor.IMU, stamp, (yaw, yaw_rate), np.diag([yaw_var, yaw_rate_var]),
-                                (c.yaw_variance_floor, c.yaw_rate_variance_floor),
-                                (State.YAW, State.WZ), (0,), now)
-        return self._submit(Sensor.IMU, stamp, (yaw_rate,), np.array([[yaw_rate_var]]),
-                            (c.yaw_rate_variance_floor,), (State.WZ,), (), now)
+                   now: Optional[float] = None, ax: Optional[float] = None,
+                   ax_var: float = 0.0) -> Outcome:
+        """IMU in the base frame: ``yaw_rate`` (rad/s) with variance ``yaw_rate_var``
+        ((rad/s)^2); the heading ``yaw`` (rad) with ``yaw_var`` and the forward acceleration
+        ``ax`` (m/s^2, gravity removed) with ``ax_var`` when the message has them. Each is fused
+        when listed in ``imu.fuse``."""
+        axes, z, var = ["yaw_rate"], [yaw_rate], [yaw_rate_var]
+        if yaw is not None:
+            axes.insert(0, "yaw")
+            z.insert(0, yaw)
+            var.insert(0, yaw_var)
+        if ax is not None:
+            axes.append("ax")
+            z.append(ax)
+            var.append(ax_var)
+        return self._submit(Sensor.IMU, stamp, tuple(axes), z, np.diag(var), now, None)
 
     def update_pose(self, stamp: float, x: float, y: float, yaw: float, cov: np.ndarray,
                     now: Optional[float] = None) -> Outcome:
         """Absolute pose in map: x, y (m), yaw (rad), ``cov`` [3, 3] over (x, y, yaw). The first
-        valid one initialises the filter (velocities zero with ``initial_velocity_variance``)."""
-        f = self.cfg.pose.variance_floor
-        return self._submit(Sensor.POSE, stamp, (x, y, yaw), cov, (f.x, f.y, f.yaw),
-                            (State.X, State.Y, State.YAW), (2,), now)
+        valid one initialises a filter that has not started (velocities zero with
+        ``initial_velocity_variance``)."""
+        return self._submit(Sensor.POSE, stamp, ("x", "y", "yaw"), (x, y, yaw), cov, now, None)
 
-    def _submit(self, sensor: Sensor, stamp: float, z: Sequence[float], cov: np.ndarray,
-                floor: Sequence[float], index: Tuple[int, ...], angles: Tuple[int, ...],
-                now: Optional[float]) -> Outcome:
+    def _submit(self, sensor: Sensor, stamp: float, axes: Tuple[str, ...], z: Sequence[float],
+                cov: np.ndarray, now: Optional[float],
+                start: Optional[Tuple[float, ...]]) -> Outcome:
+        outcome, meas = self._measurement(sensor, stamp, axes, z, cov, now, start)
         stats = self.stats[sensor]
-        zv = np.asarray(z, dtype=np.float64).reshape(-1)
-        rv = np.asarray(cov, dtype=np.float64)
-        outcome = self._screen(stamp, zv, rv, len(index), now)
-        if outcome is None and self._base is None and sensor is not Sensor.POSE:
-            outcome = Outcome.UNINITIALISED
-        if outcome is not None:
+        if meas is None:
+            assert outcome is not None
             stats.count(outcome)
             return outcome
-        r = floored(rv, floor)
-        try:
-            np.linalg.cholesky(r)
-        except np.linalg.LinAlgError:
-            stats.count(Outcome.INVALID)
-            return Outcome.INVALID
-        meas = Measurement(sensor, float(stamp), zv, r, index, angles)
         if self._base is None:
-            self._initialise(meas)
-            outcome = Outcome.ACCEPTED
-        else:
-            outcome = self._insert(meas)
+            if sensor is Sensor.POSE:
+                self._initialise(meas.stamp, meas.z, meas.r, absolute=True)
+                stats.count(Outcome.ACCEPTED)
+                self._note_applied(stats, meas, (True,) * len(meas.index))
+                return Outcome.ACCEPTED
+            assert start is not None
+            v = self.cfg.initial_pose.variance
+            self._initialise(meas.stamp, np.asarray(start, dtype=np.float64),
+                             np.diag([v.x, v.y, v.yaw]), absolute=False)
+        applied, late = self._insert(meas)
+        outcome = (Outcome.ACCEPTED if all(applied) else
+                   Outcome.GATED if not any(applied) else Outcome.PARTIAL)
         stats.count(outcome)
-        if outcome is Outcome.ACCEPTED:
-            last = stats.last_accepted_stamp
-            stats.last_accepted_stamp = meas.stamp if last is None else max(last, meas.stamp)
+        if late:
+            stats.replayed += 1
+        self._note_applied(stats, meas, applied)
+        if sensor is Sensor.POSE and any(applied):
+            self._absolute = True
         return outcome
 
-    def _screen(self, stamp: float, z: np.ndarray, r: np.ndarray, k: int,
-                now: Optional[float]) -> Optional[Outcome]:
-        """The outcome of a measurement that cannot be applied, or None if it may be."""
-        if z.shape != (k,) or r.shape != (k, k):
-            return Outcome.INVALID
-        if not (math.isfinite(stamp) and np.isfinite(z).all() and np.isfinite(r).all()):
-            return Outcome.INVALID
+    def _note_applied(self, stats: SensorStats, meas: Measurement,
+                      applied: Tuple[bool, ...]) -> None:
+        for i, ok in zip(meas.index, applied):
+            name = AXES[i]
+            d = stats.axis_fused if ok else stats.axis_gated
+            d[name] = d.get(name, 0) + 1
+        if any(applied):
+            last = stats.last_accepted_stamp
+            stats.last_accepted_stamp = meas.stamp if last is None else max(last, meas.stamp)
+
+    def _measurement(self, sensor: Sensor, stamp: float, axes: Tuple[str, ...],
+                     z: Sequence[float], cov: np.ndarray, now: Optional[float],
+                     start: Optional[Tuple[float, ...]]
+                     ) -> Tuple[Optional[Outcome], Optional[Measurement]]:
+        """The measurement of the fused axes, or the outcome that stops it."""
+        c = self._sensor_cfg[sensor]
+        zv = np.asarray(z, dtype=np.float64).reshape(-1)
+        rv = np.asarray(cov, dtype=np.float64)
+        k = len(axes)
+        if zv.shape != (k,) or rv.shape != (k, k):
+            return Outcome.INVALID, None
+        fused = [i for i, a in enumerate(axes) if a in c.fuse]
+        initialises = self._base is None and (sensor is Sensor.POSE or start is not None)
+        if not fused and not initialises:
+            return Outcome.EMPTY, None
+        # Every value that is used (the fused axes, and all of a pose that initialises) and its
+        # covariance must be finite.
+        used = list(range(k)) if self._base is None and sensor is Sensor.POSE else fused
+        if not (math.isfinite(stamp) and np.isfinite(zv[used]).all()
+                and np.isfinite(rv[np.ix_(used, used)]).all()):
+            return Outcome.INVALID, None
+        if start is not None and not all(math.isfinite(v) for v in start):
+            return Outcome.INVALID, None
         if now is not None and stamp > now + self.cfg.future_tolerance:
-            return Outcome.FUTURE
+            return Outcome.FUTURE, None
         t = self.time
         if t is not None:
             oldest = max(self._base[0], t - self.cfg.history_length)  # type: ignore[index]
             if stamp < oldest:
-                return Outcome.LATE
-        return None
+                return Outcome.LATE, None
+        if self._base is None and not initialises:
+            return Outcome.UNINITIALISED, None
+        sel = used
+        r = rv[np.ix_(sel, sel)].copy()
+        for j, i in enumerate(sel):
+            over = c.variance_override.get(axes[i])
+            if over is not None:
+                r[j, :] = 0.0
+                r[:, j] = 0.0
+                r[j, j] = over
+        r = floored(r, [c.variance_floor[axes[i]] for i in sel])
+        try:
+            np.linalg.cholesky(r)
+        except np.linalg.LinAlgError:
+            return Outcome.INVALID, None
+        if self._base is None and sensor is Sensor.POSE:
+            # Initialises with all of x, y, yaw; then the fused ones are what counts.
+            return None, Measurement(sensor, float(stamp), zv.copy(), r,
+                                     tuple(AXIS_STATE[a] for a in axes),
+                                     (axes.index("yaw"),))
+        if not fused:          # odometry starting the filter without fusing any of its axes
+            return None, Measurement(sensor, float(stamp), np.zeros(0), np.zeros((0, 0)), ())
+        names = [axes[i] for i in sel]
+        anchor = (sensor is Sensor.POSE and self.cfg.pose.anchor and self._base is not None
+                  and not self._absolute)
+        return None, Measurement(
+            sensor, float(stamp), zv[sel].copy(), r, tuple(AXIS_STATE[a] for a in names),
+            tuple(j for j, a in enumerate(names) if a in ANGLE_AXES),
+            per_axis=c.gating == "axis", anchor=anchor)
 
-    def _initialise(self, meas: Measurement) -> None:
+    def _initialise(self, stamp: float, pose: np.ndarray, pose_cov: np.ndarray,
+                    absolute: bool) -> None:
         x = np.zeros(DIM)
-        x[[State.X, State.Y, State.YAW]] = meas.z
+        x[[State.X, State.Y, State.YAW]] = pose
         x[State.YAW] = wrap_angle(x[State.YAW])
         v = self.cfg.initial_velocity_variance
-        p = np.diag([0.0, 0.0, 0.0, v.vx, v.vy, v.wz])
-        p[:3, :3] = meas.r
-        self._base = (meas.stamp, x, p)
+        p = np.diag([0.0, 0.0, 0.0, v.vx, v.vy, v.yaw_rate, v.ax])
+        p[:3, :3] = pose_cov
+        self._base = (float(stamp), x, p)
         self._history = []
+        self._absolute = absolute
 
-    def _insert(self, meas: Measurement) -> Outcome:
-        """Apply ``meas`` at its place in the history, re-applying the later ones."""
+    def _insert(self, meas: Measurement) -> Tuple[Tuple[bool, ...], bool]:
+        """Apply ``meas`` at its place in the history, re-applying the later ones:
+        (which of its axes were applied, whether it arrived late)."""
         stamps = [e.meas.stamp for e in self._history]
         i = bisect.bisect_right(stamps, meas.stamp)
         late = i < len(self._history)
@@ -324,16 +432,16 @@ class PoseFilter:
         else:
             prev = self._history[i - 1]
             t, x, p = prev.meas.stamp, prev.x, prev.p
-        x, p, accepted = self._step(x, p, t, meas)
-        self._history.insert(i, _Entry(meas, x, p, accepted))
+        x, p, applied = self._step(x, p, t, meas)
+        if meas.anchor:
+            self._absolute = True
+        self._history.insert(i, _Entry(meas, x, p, applied))
         t = meas.stamp
         for later in self._history[i + 1:]:   # replay the later ones from the new posterior
-            x, p, later.accepted = self._step(x, p, t, later.meas)
+            x, p, later.applied = self._step(x, p, t, later.meas)
             later.x, later.p, t = x, p, later.meas.stamp
         self._prune()
-        if late:
-            self.stats[meas.sensor].replayed += 1
-        return Outcome.ACCEPTED if accepted else Outcome.GATED
+        return applied, late
 
     def _prune(self) -> None:
         """Drop history entries older than ``history_length`` before the newest; the last one
@@ -351,36 +459,47 @@ class PoseFilter:
     def _predict(self, x: np.ndarray, p: np.ndarray, dt: float) -> Tuple[np.ndarray, np.ndarray]:
         if dt <= 0.0:
             return x.copy(), p.copy()
-        kf = self._kf
-        kf.x, kf.P, kf.dt = x[:, None].copy(), p.copy(), dt
-        kf.F = transition_jacobian(x, dt)
-        kf.Q = np.diag(self._q * dt)
-        kf.predict()
-        return kf.x[:, 0].copy(), kf.P.copy()
+        f = transition_jacobian(x, dt)
+        pn = f @ p @ f.T + np.diag(self._q * dt)
+        return propagate(x, dt), 0.5 * (pn + pn.T)
 
     def _step(self, x: np.ndarray, p: np.ndarray, t: float,
-              meas: Measurement) -> Tuple[np.ndarray, np.ndarray, bool]:
-        """Predict from time ``t`` to the measurement's stamp and update with it, unless gated:
-        (x, P, accepted)."""
+              meas: Measurement) -> Tuple[np.ndarray, np.ndarray, Tuple[bool, ...]]:
+        """Predict from time ``t`` to the measurement's stamp and update with the axes that pass
+        the gate: (x, P, which axes were applied)."""
         x, p = self._predict(x, p, meas.stamp - t)
-        h = meas.jacobian()
-        y = meas.residual(meas.z, h @ x)
-        s = h @ p @ h.T + meas.r
-        d2 = float(y @ np.linalg.solve(s, y))
-        if not d2 <= self._gate[meas.sensor][len(meas.index)]:
-            return x, p, False
-        kf = self._kf
-        kf.x, kf.P = x[:, None].copy(), p.copy()
-        kf.dim_z = len(meas.index)
-        kf.update(meas.z[:, None], HJacobian=lambda _x: h, Hx=lambda sx: h @ sx, R=meas.r,
-                  residual=lambda a, b: meas.residual(a[:, 0], b[:, 0])[:, None])
-        xn = kf.x[:, 0].copy()
+        k = len(meas.index)
+        if k == 0:
+            return x, p, ()
+        idx = list(meas.index)
+        if meas.anchor:        # the pose components become the measurement, uncorrelated
+            x = x.copy()
+            x[idx] = meas.z
+            x[State.YAW] = wrap_angle(x[State.YAW])
+            p = p.copy()
+            p[idx, :] = 0.0
+            p[:, idx] = 0.0
+            p[np.ix_(idx, idx)] = meas.r
+            return x, p, (True,) * k
+        y = meas.residual(x[idx])
+        s = p[np.ix_(idx, idx)] + meas.r
+        gate = self._gate[meas.sensor]
+        if meas.per_axis:
+            keep = [bool(y[j] * y[j] <= gate[1] * s[j, j]) for j in range(k)]
+        else:
+            d2 = float(y @ np.linalg.solve(s, y))
+            keep = [bool(d2 <= gate[k])] * k
+        if not any(keep):
+            return x, p, tuple(keep)
+        sel = [j for j in range(k) if keep[j]]
+        h = np.zeros((len(sel), DIM))
+        h[np.arange(len(sel)), [idx[j] for j in sel]] = 1.0
+        r = meas.r[np.ix_(sel, sel)]
+        ys = y[sel]
+        ss = h @ p @ h.T + r
+        gain = np.linalg.solve(ss, h @ p).T            # P H^T S^-1 (S symmetric)
+        xn = x + gain @ ys
         xn[State.YAW] = wrap_angle(xn[State.YAW])
-        return xn, 0.5 * (kf.P + kf.P.T), True
-
-
-def _threshold(probability: float) -> Dict[int, float]:
-    """Chi-square gate thresholds per measurement size (1..3); probability 1 disables gating."""
-    if probability >= 1.0:
-        return {k: math.inf for k in (1, 2, 3)}
-    return {k: float(chi2.ppf(probability, k)) for k in (1, 2, 3)}
+        a = np.eye(DIM) - gain @ h
+        pn = a @ p @ a.T + gain @ r @ gain.T          # Joseph form
+        return xn, 0.5 * (pn + pn.T), tuple(keep)
