@@ -15,7 +15,6 @@ segment that fails is blocked and the search repeated, so a returned plan is val
 section 5 as written.
 """
 
-import heapq
 import math
 import time
 from dataclasses import dataclass
@@ -28,6 +27,8 @@ from cqtd.calibration import TeamGeometry
 from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan, PlanResult, PlanningFailure, timed_plan
 from cqtd.planning.cspace import FORMATION_OFFSET, LatticeCSpace, build_cspace
+from cqtd.planning.lattice_search import (LatticeProblem, SearchExhausted, SearchTimeout,
+                                         lattice_astar)
 from cqtd.team.constraints import check_segments, describe, evaluate_states
 from cqtd.team.kinematics import closed_chain_robots, mounts_from_payload
 from cqtd.team.timing import parametrise, segment_min_times
@@ -79,6 +80,7 @@ class AStarPlanner:
         self.cfg = config
         self.clock = clock
         self._cache: Tuple[Optional[ElevationMap], Optional[LatticeCSpace]] = (None, None)
+        self._costs: Tuple[Optional[LatticeCSpace], Optional[np.ndarray]] = (None, None)
 
     def cspace(self, emap: ElevationMap) -> LatticeCSpace:
         """The lattice C-space of ``emap`` (kept for the next task on the same map)."""
@@ -86,6 +88,13 @@ class AStarPlanner:
             self._cache = (emap, build_cspace(emap, self.geom, self.cfg.step_m,
                                               self.cfg.yaw_bins))
         return self._cache[1]  # type: ignore[return-value]
+
+    def move_costs(self, cs: LatticeCSpace, compute: Callable[[], np.ndarray]) -> np.ndarray:
+        """The move cost table [B, 2, len(MOVES)] of ``cs`` (``compute()`` once per C-space:
+        it depends on the lattice's origin, step and yaw bins, not on the task)."""
+        if self._costs[0] is not cs:
+            self._costs = (cs, compute())
+        return self._costs[1]  # type: ignore[return-value]
 
     # ------------------------------------------------------------------ API
     def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
@@ -153,12 +162,12 @@ class _Search:
         B, _, ny, nx = cs.valid.shape
         self.B, self.ny, self.nx = B, ny, nx
         self.plane = ny * nx
-        self.valid = cs.valid.tobytes()
-        self.turnable = cs.turnable.tobytes()
+        self.valid = cs.valid.reshape(-1)
         self.expansions = 0
         self._forbidden: Set[int] = set()
         self._goal_dist: Optional[np.ndarray] = None
-        self._move_cost = self._move_costs()
+        self._problem: Optional[LatticeProblem] = None
+        self._move_cost = planner.move_costs(cs, self._move_costs)
         self._starts = self._start_vertices()
         if not self._starts:
             raise PlanningFailure("no lattice vertex near the start can be reached: the start "
@@ -281,83 +290,67 @@ class _Search:
     def forbid_start(self, s: int) -> None:
         self._forbidden.add(s)
 
-    def run(self, blocked: Set[Tuple[int, int]]) -> List[Tuple[int, int]]:
-        """Weighted A* from the start vertices: the chain of (vertex, move into it; -1 for
-        the first) to the goal."""
+    def problem(self) -> LatticeProblem:
+        """The search's arrays for ``lattice_astar`` (built once per task)."""
+        if self._problem is not None:
+            return self._problem
         cs, cfg, task = self.cs, self.cfg, self.task
         gx, gy, gyaw = task.goal
         has_yaw = task.goal_has_yaw
-        B, nx, ny, plane = self.B, self.nx, self.ny, self.plane
-        step = cs.step_m
-        ox, oy = cs.origin
-        vmax = self.geom.max_speed
-        w, lw = cfg.heuristic_weight, cfg.length_weight
+        B = self.B
         bin_yaw = 2.0 * math.pi / B
         rot_time = bin_yaw / float(np.min(self.geom.velocity_limits[:, 2]))
         tol, yaw_tol = cfg.goal_tolerance_m, math.radians(cfg.goal_yaw_tolerance_deg)
-        valid, turnable, costs = self.valid, self.turnable, self._move_cost.tolist()
-        moves = MOVES
-        clock, deadline = self.p.clock, self.deadline
+        heading_cost = np.zeros(B)
+        goal_bin = np.ones(B, dtype=bool)
+        if has_yaw:
+            for b in range(B):
+                off = abs(float(angle_diff(b * bin_yaw, gyaw)))
+                heading_cost[b] = math.floor(off / bin_yaw) * rot_time
+                goal_bin[b] = off <= yaw_tol
+        self._problem = LatticeProblem(
+            valid=cs.valid.reshape(-1), turnable=cs.turnable.reshape(-1), costs=self._move_cost,
+            moves=np.array(MOVES, dtype=np.int64), dist=self.goal_distances(),
+            heading_cost=heading_cost, goal_cell=self._goal_cells(gx, gy, tol),
+            goal_bin=goal_bin, vmax=self.geom.max_speed, length_weight=cfg.length_weight,
+            weight=cfg.heuristic_weight, has_yaw=has_yaw)
+        return self._problem
 
-        dist = self.goal_distances().tolist()   # metres to the goal over the free projection
+    def _goal_cells(self, gx: float, gy: float, tol: float) -> np.ndarray:
+        """bool [ny, nx]: lattice cells whose centre is within ``tol`` of (gx, gy), by the
+        very float expression the search tested each expanded vertex with."""
+        cs = self.cs
+        step = cs.step_m
+        ox, oy = cs.origin
+        out = np.zeros((self.ny, self.nx), dtype=bool)
+        lo_x = max(0, int(math.floor((gx - tol - ox) / step)) - 1)
+        hi_x = min(self.nx - 1, int(math.ceil((gx + tol - ox) / step)) + 1)
+        lo_y = max(0, int(math.floor((gy - tol - oy) / step)) - 1)
+        hi_y = min(self.ny - 1, int(math.ceil((gy + tol - oy) / step)) + 1)
+        for jy in range(lo_y, hi_y + 1):
+            for jx in range(lo_x, hi_x + 1):
+                cx, cy = ox + jx * step, oy + jy * step
+                out[jy, jx] = math.hypot(cx - gx, cy - gy) <= tol
+        return out
 
-        def h(b, jy, jx):
-            d = dist[jy][jx]
-            v = d / vmax + lw * d
-            if has_yaw:
-                v += math.floor(abs(float(angle_diff(b * bin_yaw, gyaw))) / bin_yaw) * rot_time
-            return w * v
-
-        g: Dict[int, float] = {}
-        parent: Dict[int, Tuple[int, int]] = {}   # state -> (previous state, move index)
-        heap: List[Tuple[float, float, int, int, int]] = []
-        for s, (c, _, _) in self._starts.items():
-            if s in self._forbidden:
-                continue
-            b, m, jy, jx = self.decode(s)
-            g[s] = c
-            heapq.heappush(heap, (c + h(b, jy, jx), c, s, -1, -1))
-        closed = set()
-        while heap:
-            _, gs, s, frm, via = heapq.heappop(heap)
-            if s in closed:
-                continue
-            closed.add(s)
-            if frm >= 0:
-                parent[s] = (frm, via)
-            self.expansions += 1
-            if self.expansions % 256 == 0 and clock() > deadline:
-                raise PlanningFailure("time budget exceeded after %d expansions"
-                                      % self.expansions, {"expansions": self.expansions})
-            b, m, jy, jx = self.decode(s)
-            cx, cy = ox + jx * step, oy + jy * step
-            if math.hypot(cx - gx, cy - gy) <= tol and (
-                    not has_yaw or abs(float(angle_diff(b * bin_yaw, gyaw))) <= yaw_tol):
-                chain = [(s, -1)]
-                while chain[-1][0] in parent:
-                    prev, k = parent[chain[-1][0]]
-                    chain[-1] = (chain[-1][0], k)
-                    chain.append((prev, -1))
-                return chain[::-1]
-            row = costs[b][m]
-            for k, (dx, dy, db, q) in enumerate(moves):
-                njx, njy = jx + dx, jy + dy
-                if not (0 <= njx < nx and 0 <= njy < ny):
-                    continue
-                nb = (b + db) % B
-                nm = m if q == 0 else 1 - m
-                if q != 0 and not turnable[b * plane + jy * nx + jx]:
-                    continue
-                ns = ((nb * 2 + nm) * ny + njy) * nx + njx
-                if not valid[ns] or ns in closed or (s, k) in blocked:
-                    continue
-                gn = gs + row[k]
-                if gn < g.get(ns, math.inf) and dist[njy][njx] < math.inf:
-                    g[ns] = gn
-                    heapq.heappush(heap, (gn + h(nb, njy, njx), gn, ns, s, k))
-        raise PlanningFailure("no path: the search lattice was exhausted (%d expansions)"
-                              % self.expansions,
-                              {"expansions": self.expansions, "exhausted": True})
+    def run(self, blocked: Set[Tuple[int, int]]) -> List[Tuple[int, int]]:
+        """Weighted A* from the start vertices: the chain of (vertex, move into it; -1 for
+        the first) to the goal (``lattice_search.lattice_astar``)."""
+        starts = [(s, c) for s, (c, _, _) in self._starts.items() if s not in self._forbidden]
+        try:
+            chain, self.expansions = lattice_astar(self.problem(), starts, blocked,
+                                                   self.p.clock, self.deadline,
+                                                   self.expansions)
+        except SearchTimeout as stop:
+            self.expansions = stop.expansions
+            raise PlanningFailure("time budget exceeded after %d expansions"
+                                  % self.expansions, {"expansions": self.expansions}) from None
+        except SearchExhausted as stop:
+            self.expansions = stop.expansions
+            raise PlanningFailure("no path: the search lattice was exhausted (%d expansions)"
+                                  % self.expansions,
+                                  {"expansions": self.expansions, "exhausted": True}) from None
+        return chain
 
     def path(self, chain: List[Tuple[int, int]]):
         """Robots' xy [L, 2, 2], actual headings [L, 2], and the (state, move) of each segment

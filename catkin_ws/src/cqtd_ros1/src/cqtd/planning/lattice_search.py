@@ -1,0 +1,304 @@
+"""The inner loop of ``astar``: weighted A* over the flat lattice states, compiled by numba.
+
+``AStarPlanner`` (``planning.astar``) builds the lattice, the move table, the start vertices
+and the heuristic's parts; ``lattice_astar`` runs the search over them and returns the chain
+of (state, move) to the goal. The search is the one the planner ran in plain Python before
+(a binary heap of (f, g, state, previous state, move) entries ordered as Python orders those
+tuples, lazy deletion of closed states, the clock read every ``CLOCK_EVERY`` expansions), so
+it expands the same states in the same order and returns the same chain: the heap's order
+is total on distinct entries, which fixes the pop sequence whatever the heap's layout.
+
+State s = ((b * 2 + m) * ny + jy) * nx + jx (yaw bin b, formation m, lattice cell jy, jx).
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterable, List, Set, Tuple
+
+import numba
+import numpy as np
+
+#: Expansions between reads of the planner's clock (the deadline test), as before.
+CLOCK_EVERY = 256
+#: Kernel return codes: goal found, heap empty, clock to read, heap room wanted.
+_FOUND, _EXHAUSTED, _CLOCK, _ROOM = 0, 1, 2, 3
+#: Counter slots of the kernel's ``ctr`` array.
+_SIZE, _EXPANSIONS, _GOAL, _PENDING = 0, 1, 2, 3
+#: Free heap slots the kernel wants before it expands a state (one push per move at most).
+_HEADROOM = 64
+
+
+class SearchStopped(Exception):
+    """The search ended without reaching the goal after ``expansions`` expansions."""
+
+    def __init__(self, expansions: int):
+        super().__init__(expansions)
+        self.expansions = expansions
+
+
+class SearchTimeout(SearchStopped):
+    """The clock passed the deadline (read when the count was ``expansions``)."""
+
+
+class SearchExhausted(SearchStopped):
+    """The heap ran empty: no path on the lattice."""
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
+class LatticeProblem:
+    """One task's search over a lattice C-space (arrays are read, never written).
+
+    Attributes:
+        valid: bool [B * 2 * ny * nx]: vertex valid (``LatticeCSpace.valid`` flattened).
+        turnable: bool [B * ny * nx] (``LatticeCSpace.turnable`` flattened).
+        costs: float64 [B, 2, M], s: each move's edge cost from each yaw bin and formation.
+        moves: int64 [M, 4]: (dx, dy, yaw-bin change, quarter turns) of each move.
+        dist: float64 [ny, nx], m: the goal distance over the free projection (inf: cut off).
+        heading_cost: float64 [B], s: the heuristic's yaw term of each bin (0 if no goal yaw).
+        goal_cell: bool [ny, nx]: within the goal tolerance of the goal xy.
+        goal_bin: bool [B]: within the goal yaw tolerance (all True if no goal yaw).
+        vmax: m/s, the heuristic's speed; length_weight: s/m; weight: heuristic inflation.
+        has_yaw: add ``heading_cost`` to the heuristic.
+    """
+
+    valid: np.ndarray
+    turnable: np.ndarray
+    costs: np.ndarray
+    moves: np.ndarray
+    dist: np.ndarray
+    heading_cost: np.ndarray
+    goal_cell: np.ndarray
+    goal_bin: np.ndarray
+    vmax: float
+    length_weight: float
+    weight: float
+    has_yaw: bool
+
+
+@numba.njit(cache=True, nogil=True)
+def _less(f1, g1, s1, p1, k1, f2, g2, s2, p2, k2):
+    """(f1, g1, s1, p1, k1) < (f2, g2, s2, p2, k2) as Python compares tuples."""
+    if f1 != f2:
+        return f1 < f2
+    if g1 != g2:
+        return g1 < g2
+    if s1 != s2:
+        return s1 < s2
+    if p1 != p2:
+        return p1 < p2
+    return k1 < k2
+
+
+@numba.njit(cache=True, nogil=True)
+def _push(h, n, f, g, s, p, k):
+    """Push (f, g, s, p, k) onto the heap ``h`` of n rows (room checked by the caller);
+    returns n + 1. A row is float64 (f, g, state, previous state, move): one cache line per
+    entry; the integers (< 2^53) are exact."""
+    i = n
+    while i > 0:
+        up = (i - 1) >> 1
+        if not _less(f, g, s, p, k, h[up, 0], h[up, 1], h[up, 2], h[up, 3], h[up, 4]):
+            break
+        for c in range(5):
+            h[i, c] = h[up, c]
+        i = up
+    h[i, 0] = f
+    h[i, 1] = g
+    h[i, 2] = s
+    h[i, 3] = p
+    h[i, 4] = k
+    return n + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _pop(h, n):
+    """Remove the root of the heap ``h`` of n > 0 rows (the caller has read it); returns
+    n - 1."""
+    n -= 1
+    if n == 0:
+        return 0
+    f, g, s, p, k = h[n, 0], h[n, 1], h[n, 2], h[n, 3], h[n, 4]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= n:
+            break
+        r = c + 1
+        if r < n and _less(h[r, 0], h[r, 1], h[r, 2], h[r, 3], h[r, 4],
+                           h[c, 0], h[c, 1], h[c, 2], h[c, 3], h[c, 4]):
+            c = r
+        if not _less(h[c, 0], h[c, 1], h[c, 2], h[c, 3], h[c, 4], f, g, s, p, k):
+            break
+        for j in range(5):
+            h[i, j] = h[c, j]
+        i = c
+    h[i, 0] = f
+    h[i, 1] = g
+    h[i, 2] = s
+    h[i, 3] = p
+    h[i, 4] = k
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _heuristic(dist, heading_cost, vmax, lw, w, has_yaw, b, jy, jx):
+    d = dist[jy, jx]
+    v = d / vmax + lw * d
+    if has_yaw:
+        v += heading_cost[b]
+    return w * v
+
+
+@numba.njit(cache=True, nogil=True)
+def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_bin, vmax, lw,
+            w, has_yaw, ny, nx, blocked, g, closed, parent, parent_move, heap, ctr, pend_g,
+            stride):
+    """Run the search until it finds the goal, exhausts the heap, needs heap room, or
+    reaches an expansion count that is a multiple of ``stride`` (the caller reads its clock).
+    State lives in the arrays; ``ctr[_PENDING]`` holds a popped state whose goal test and
+    expansion are still to do when the kernel returns for room or for the clock."""
+    B = costs.shape[0]
+    n_moves = moves.shape[0]
+    cap = heap.shape[0]
+    n = ctr[_SIZE]
+    exp = ctr[_EXPANSIONS]
+    n_blocked = blocked.shape[0]
+    while True:
+        if ctr[_PENDING] >= 0:
+            s = ctr[_PENDING]
+            gs = pend_g[0]
+            ctr[_PENDING] = -1
+        else:
+            if n == 0:
+                ctr[_SIZE] = n
+                ctr[_EXPANSIONS] = exp
+                return _EXHAUSTED
+            gs = heap[0, 1]
+            s = np.int64(heap[0, 2])
+            frm = np.int64(heap[0, 3])
+            via = np.int64(heap[0, 4])
+            n = _pop(heap, n)
+            if closed[s]:
+                continue
+            closed[s] = 1
+            if frm >= 0:
+                parent[s] = frm
+                parent_move[s] = via
+            exp += 1
+            if exp % stride == 0:
+                ctr[_PENDING] = s
+                pend_g[0] = gs
+                ctr[_SIZE] = n
+                ctr[_EXPANSIONS] = exp
+                return _CLOCK
+        if n + _HEADROOM > cap:
+            ctr[_PENDING] = s
+            pend_g[0] = gs
+            ctr[_SIZE] = n
+            ctr[_EXPANSIONS] = exp
+            return _ROOM
+        rest = s % (ny * nx)
+        bm = s // (ny * nx)
+        jy = rest // nx
+        jx = rest % nx
+        b = bm // 2
+        m = bm % 2
+        if goal_cell[jy, jx] and goal_bin[b]:
+            ctr[_SIZE] = n
+            ctr[_EXPANSIONS] = exp
+            ctr[_GOAL] = s
+            return _FOUND
+        for k in range(n_moves):
+            njx = jx + moves[k, 0]
+            njy = jy + moves[k, 1]
+            if njx < 0 or njx >= nx or njy < 0 or njy >= ny:
+                continue
+            nb = b + moves[k, 2]
+            if nb < 0:
+                nb += B
+            elif nb >= B:
+                nb -= B
+            q = moves[k, 3]
+            nm = m
+            if q != 0:
+                nm = 1 - m
+                if not turnable[(b * ny + jy) * nx + jx]:
+                    continue
+            ns = ((nb * 2 + nm) * ny + njy) * nx + njx
+            if not valid[ns] or closed[ns]:
+                continue
+            if n_blocked > 0:
+                key = s * n_moves + k
+                i = np.searchsorted(blocked, key)
+                if i < n_blocked and blocked[i] == key:
+                    continue
+            gn = gs + costs[b, m, k]
+            if gn < g[ns] and dist[njy, njx] < math.inf:
+                g[ns] = gn
+                n = _push(heap, n,
+                          gn + _heuristic(dist, heading_cost, vmax, lw, w, has_yaw, nb, njy,
+                                          njx),
+                          gn, ns, s, k)
+
+
+def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
+                  blocked: Set[Tuple[int, int]], clock: Callable[[], float], deadline: float,
+                  expansions: int = 0, stride: int = CLOCK_EVERY
+                  ) -> Tuple[List[Tuple[int, int]], int]:
+    """Weighted A* from ``starts`` ((state, cost) pairs) to a state in the goal cell and bin.
+
+    Args:
+        blocked: (state, move index) edges the search must not take.
+        clock, deadline: the search stops when ``clock() > deadline`` at an expansion count
+            that is a multiple of ``stride`` (the plain-Python search read it every
+            CLOCK_EVERY).
+        expansions: the count carried over from earlier searches of the same task.
+
+    Returns:
+        (chain, expansions): the chain of (state, move into it; -1 for the first state) from
+        a start to the goal, and the expansion count after this search.
+
+    Raises:
+        SearchTimeout: the deadline passed. SearchExhausted: the heap ran empty (no path).
+    """
+    p = problem
+    ny, nx = p.dist.shape
+    n_states = p.valid.shape[0]
+    n_moves = p.moves.shape[0]
+    g = np.full(n_states, np.inf)
+    closed = np.zeros(n_states, np.uint8)
+    parent = np.full(n_states, -1, np.int64)
+    parent_move = np.full(n_states, -1, np.int64)
+    blocked_keys = np.array(sorted(s * n_moves + k for s, k in blocked), dtype=np.int64)
+    heap = np.empty((1 << 14, 5))
+    n = 0
+    for s, c in starts:
+        rest = s % (ny * nx)
+        b = (s // (ny * nx)) // 2
+        g[s] = c
+        f = c + _heuristic(p.dist, p.heading_cost, p.vmax, p.length_weight, p.weight,
+                           p.has_yaw, b, rest // nx, rest % nx)
+        if n + _HEADROOM >= len(heap):
+            heap = np.concatenate([heap, np.empty_like(heap)])
+        n = _push(heap, n, f, c, s, -1, -1)
+    ctr = np.array([n, expansions, -1, -1], dtype=np.int64)
+    pend_g = np.zeros(1)
+    while True:
+        code = _search(p.valid, p.turnable, p.costs, p.moves, p.dist, p.heading_cost,
+                       p.goal_cell, p.goal_bin, float(p.vmax), float(p.length_weight),
+                       float(p.weight), bool(p.has_yaw), ny, nx, blocked_keys, g, closed,
+                       parent, parent_move, heap, ctr, pend_g, stride)
+        if code == _FOUND:
+            break
+        if code == _EXHAUSTED:
+            raise SearchExhausted(int(ctr[_EXPANSIONS]))
+        if code == _ROOM:
+            heap = np.concatenate([heap, np.empty_like(heap)])
+        elif clock() > deadline:
+            raise SearchTimeout(int(ctr[_EXPANSIONS]))
+    chain = [(int(ctr[_GOAL]), -1)]
+    while parent[chain[-1][0]] >= 0:
+        s = chain[-1][0]
+        chain[-1] = (s, int(parent_move[s]))
+        chain.append((int(parent[s]), -1))
+    return chain[::-1], int(ctr[_EXPANSIONS])

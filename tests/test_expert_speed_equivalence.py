@@ -1,0 +1,105 @@
+"""The compiled ``astar`` search plans exactly what the plain-Python search planned.
+
+``fixtures/expert_plans.npz`` holds 20 tasks on 7 maps (default maps, one whose every task
+exhausts the lattice, a 0.05 m and a 0.2 m map, one 2 km from the origin; goals with and
+without yaw) and, for the true team and the team widened by 0.1 m (the dataset's
+``--expert-margin``), what ``AStarPlanner`` returned at revision 977404d, before its search
+loop was compiled: success, message, expansion and repair counts, and the plan's stamps,
+robots' xy and headings. ``fixtures/make_expert_plans.py`` wrote it. Here the current planner
+plans the same tasks and must match every field bit for bit; one task also runs against a
+counting clock and must time out at the same expansion count as before.
+"""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from cqtd.calibration import DEFAULT_CALIBRATION_DIR, TeamGeometry
+from cqtd.io.task_file import Task
+from cqtd.planning.astar import AStarPlanner
+from cqtd.terrain.elevation_map import ElevationMap
+
+FIXTURE = os.path.join(os.path.dirname(__file__), "fixtures", "expert_plans.npz")
+BUDGET_S = 600.0   # no task comes near it (the old code's slowest took 6 s)
+
+
+class CountingClock:
+    """A clock that advances one second per read (as the fixture's maker used)."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        self.t += 1.0
+        return self.t
+
+
+@pytest.fixture(scope="module")
+def fixture():
+    with np.load(FIXTURE, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays.pop("meta")))
+    maps = {}
+    for i in sorted({r["map"] for r in meta["rows"]}):
+        maps[i] = ElevationMap(arrays["map%d_elevation" % i].astype(np.float32),
+                               float(arrays["map%d_resolution" % i]),
+                               arrays["map%d_origin" % i])
+    return meta, maps, arrays
+
+
+def _task(row) -> Task:
+    goal = tuple(math.nan if v is None else v for v in row["goal"])
+    return Task(start=tuple(row["start"]), goal=goal, start_headings=tuple(row["start_headings"]),
+                index=row["task"])
+
+
+def test_fixture_covers_what_the_dataset_meets(fixture):
+    meta, maps, _ = fixture
+    rows = meta["rows"]
+    assert len(rows) == 40 and meta["margin_m"] == 0.1
+    assert sum(r["success"] for r in rows) >= 30
+    assert any("exhausted" in r["message"] for r in rows)
+    assert any("repairs" in r["message"] for r in rows)
+    assert any(r["goal"][2] is None for r in rows) and any(r["goal"][2] is not None for r in rows)
+    assert {m.resolution for m in maps.values()} == {0.05, 0.1, 0.2}
+    assert max(abs(float(m.origin[0])) for m in maps.values()) > 1000.0
+
+
+def test_plans_match_the_plain_python_search(fixture):
+    meta, maps, arrays = fixture
+    geom = TeamGeometry.load(DEFAULT_CALIBRATION_DIR)
+    geoms = [geom, geom.widened(meta["margin_m"])]
+    planners = {}
+    offset = 0
+    for row in meta["rows"]:
+        key = (row["map"], row["geometry"])
+        if key not in planners:          # one planner per map and geometry, as the dataset does
+            planners[key] = AStarPlanner(geoms[row["geometry"]])
+        res = planners[key].plan(maps[row["map"]], _task(row), BUDGET_S)
+        where = "map %d task %d geometry %d" % (row["map"], row["task"], row["geometry"])
+        assert res.success == row["success"], where
+        assert res.message == row["message"], where
+        assert int(res.info.get("expansions", -1)) == row["expansions"], where
+        assert int(res.info.get("repairs", -1)) == row["repairs"], where
+        if not row["success"]:
+            continue
+        n = row["states"]
+        sl = slice(offset, offset + n)
+        offset += n
+        assert len(res.plan) == n, where
+        assert np.array_equal(res.plan.times, arrays["times"][sl]), where
+        assert np.array_equal(res.plan.robots_xy, arrays["robots_xy"][sl]), where
+        assert np.array_equal(res.plan.robot_yaw, arrays["robot_yaw"][sl]), where
+    assert offset == len(arrays["times"])
+
+
+def test_time_out_at_the_same_expansion_count(fixture):
+    meta, maps, _ = fixture
+    row = meta["timeout"]
+    planner = AStarPlanner(TeamGeometry.load(DEFAULT_CALIBRATION_DIR), clock=CountingClock())
+    res = planner.plan(maps[row["map"]], _task(row), float(row["ticks"]))
+    assert not res.success
+    assert res.message == row["message"] == "time budget exceeded after 1536 expansions"
