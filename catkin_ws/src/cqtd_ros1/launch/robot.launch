@@ -11,6 +11,15 @@
   <arg name="seed" default="0"/>                  <!-- mock: noise seed -->
   <arg name="silent_after" default="-1"/>         <!-- mock fault: CHAMP silent after s (-1 never) -->
   <arg name="pose_dropout_after" default="-1"/>   <!-- mock fault: no absolute pose after s -->
+  <!-- The pose EKF's start (config/ekf.yaml initial_pose): "odometry" (a Go1 in the field: the
+       first odom/raw pose; map = that frame until an absolute pose anchors it), "param" (at
+       initial_x/y/yaw in map: place both robots of a team at known poses without an absolute
+       source), "absolute" (wait for the first pose; the default with the mock, which
+       publishes one, so that no pose outside map is ever published). -->
+  <arg name="ekf_start" default="$(eval 'absolute' if arg('mock') else 'odometry')"/>
+  <arg name="initial_x" default="0.0"/>           <!-- m, map (ekf_start:=param) -->
+  <arg name="initial_y" default="0.0"/>           <!-- m, map -->
+  <arg name="initial_yaw" default="0.0"/>         <!-- rad, map -->
 
   <!-- Every node of the command chain beats on <ns>/heartbeat (the payload monitor supervises
        them: a dead node is a coupled STOP naming it) and is respawned: a respawned node starts
@@ -33,6 +42,10 @@
     <node pkg="cqtd_ros1" type="pose_ekf_node" name="pose_ekf" output="log"
           respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/ekf.yaml" command="load"/>
+      <param name="filter/initial_pose/source" value="$(arg ekf_start)"/>
+      <param name="filter/initial_pose/x" type="double" value="$(arg initial_x)"/>
+      <param name="filter/initial_pose/y" type="double" value="$(arg initial_y)"/>
+      <param name="filter/initial_pose/yaw" type="double" value="$(arg initial_yaw)"/>
     </node>
     <node pkg="cqtd_ros1" type="tracker_node" name="tracker" output="log"
           respawn="true" respawn_delay="1">
