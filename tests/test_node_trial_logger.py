@@ -116,3 +116,8 @@ def test_sigkilled_logger_leaves_no_recorder_and_the_trial_goes_on_in_a_new_spli
     assert last["ended_utc"] and "shutdown" in last["ended_by"]
     assert os.path.exists(last["bag"]) and read_counts(last["bag"])
     assert processes_with(last["bag"]) == []
+    # `cqtd report` reads the killed trial: every split, both gaps
+    from cqtd.trial_report import report_trial
+
+    page, summary = report_trial(os.path.join(folder, "t.json"))
+    assert len(summary["bags"]) == 3 and len(summary["gaps"]) == 2 and os.path.exists(page)

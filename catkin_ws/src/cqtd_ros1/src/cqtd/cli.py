@@ -257,6 +257,12 @@ def cmd_train_dqn(args) -> int:
     return int(dqn_main(args.train_args) or 0)
 
 
+def cmd_report(args) -> int:
+    from cqtd.trial_report import main as report_main
+
+    return report_main([args.trial] + (["--out", args.out] if args.out else []))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cqtd", description=__doc__.split("\n")[0])
     p.add_argument("--calibration", default=DEFAULT_CALIBRATION_DIR,
@@ -350,6 +356,11 @@ def build_parser() -> argparse.ArgumentParser:
     tq.add_argument("train_args", nargs=argparse.REMAINDER,
                     help="--out DIR [--env-steps N] [--max-minutes M] [--resume] ...")
     tq.set_defaults(func=cmd_train_dqn)
+    rp = sub.add_parser("report", help="a logged trial (or a folder of them) as an HTML page "
+                                       "with plots and a JSON summary (no ROS needed)")
+    rp.add_argument("trial", help="<id>.json, a trial bag (or a split), or a folder of trials")
+    rp.add_argument("--out", default=None, help="folder for the report (default: beside it)")
+    rp.set_defaults(func=cmd_report)
     return p
 
 
@@ -363,7 +374,7 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
-    if args.command == "train":          # everything after `train` belongs to the trainer
+    if args.command in ("train", "train-dqn"):   # what follows belongs to the trainer
         args.train_args = extra + list(args.train_args)
     elif extra:
         parser.error("unrecognized arguments: %s" % " ".join(extra))

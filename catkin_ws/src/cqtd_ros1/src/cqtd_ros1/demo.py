@@ -64,6 +64,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     draw_plan(fig, emap, geom, task, plan, "sim mission: %s, %s" % (
         task.scenario, "reached" if report.success else "FAILED"), driven=report.driven_xy)
     print("picture: %s" % fig)
+    try:
+        from cqtd.trial_report import report_trial
+
+        page, _ = report_trial(report.bag)
+        print("trial report: %s (+ .json; `cqtd report %s` writes it again)" % (page, report.bag))
+    except Exception as err:  # the mission's outcome stands; say why there is no report
+        print("trial report: not written (%s)" % err)
     return 0 if report.success else 1
 
 
