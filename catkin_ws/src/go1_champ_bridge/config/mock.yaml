@@ -59,6 +59,20 @@ frames:
   # '' (default) = <ns>/base_footprint.
   base_frame: ""
 
+# The IMU's mount (cqtd.sim.go1.ImuMount): imu/data is expressed in frame, published as a static
+# TF base_frame -> frame at the pose below (as a robot's URDF gives it).
+imu:
+  # IMU frame; '' (default) = the base frame (then the mount must be zero).
+  frame: ""
+  # Its position in base: m, default 0 each, range [-2, 2].
+  x: 0.0
+  y: 0.0
+  z: 0.0
+  # Its rotation in base, R = Rz(yaw) Ry(pitch) Rx(roll): rad, default 0 each, range [-3.2, 3.2].
+  roll: 0.0
+  pitch: 0.0
+  yaw: 0.0
+
 # The simulated robot (cqtd.sim.go1.SimConfig).
 sim:
   # First-order lag of the leg velocity toward the command, s; default 0.15, range (0, 5].
@@ -92,3 +106,19 @@ sim:
   max_step: 0.01
   # Random seed: the run is deterministic from it; default 0, range >= 0 (use one per robot).
   seed: 0
+  # What real robots add (all off by default):
+  # Slip episodes, [start, end) in s after the first step: the truth loses
+  # slip_episode_speed_loss more of the leg speed, and the leg odometry reports an extra yaw rate
+  # slip_episode_odom_yaw_rate that the truth and the gyro do not have. default [] (none).
+  slip_episodes: []
+  # fraction, default 0.2, range [0, 0.5].
+  slip_episode_speed_loss: 0.2
+  # rad/s, default 0.5, range [-2, 2].
+  slip_episode_odom_yaw_rate: 0.5
+  # The gyro bias drifts as a random walk: rad/s per sqrt(s), default 0 (constant), range [0, 0.1].
+  gyro_bias_walk: 0.0
+  # Steps of the gyro bias: [[s after the first step, rad/s], ...]; default [] (none).
+  gyro_bias_jumps: []
+  # The odometry's reported twist variances are this times the true ones (< 1: overconfident,
+  # as drivers often are); default 1.0, range (0, 1e4].
+  odom_covariance_scale: 1.0

@@ -15,6 +15,13 @@ most ``max_step`` s:
   integrated from those readings (starting at the true yaw, so it drifts with the bias);
 * an absolute pose source (motion capture / VIO) reports the true pose plus N(0, ``pose_noise_*``)
   at ``pose_rate`` Hz;
+* what real robots add (all off by default): slip episodes (``slip_episodes``, s after the first
+  step) in which the feet lose ``slip_episode_speed_loss`` more of the speed and the leg
+  odometry reports an extra yaw rate ``slip_episode_odom_yaw_rate`` that neither the truth nor
+  the gyro has; a gyro bias that drifts as a random walk (``gyro_bias_walk``) and jumps
+  (``gyro_bias_jumps``); an odometry covariance that does not match its errors
+  (``odom_covariance_scale`` x the true variance); an IMU mounted rotated in a frame of its own
+  (``imu_reading``, with the mount of ``MockChampConfig.imu``);
 * the robot's height z is the bilinear elevation at its true (x, y) (the last known height off
   the map or over unknown cells; 0 without a map).
 
@@ -28,7 +35,7 @@ from dataclasses import dataclass
 from typing import List, Literal, Optional, Sequence, Tuple
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator, model_validator
 
 from cqtd.angles import wrap_angle
 from cqtd.calibration import TeamGeometry
@@ -67,6 +74,33 @@ class SimConfig(StrictModel):
                                            "covariance (its yaw drifts)")
     max_step: float = Field(0.01, gt=0.0, le=0.1, description="s, longest integration sub-step")
     seed: int = Field(0, ge=0, description="random seed (everything is deterministic from it)")
+    slip_episodes: List[List[float]] = Field(
+        default_factory=list,
+        description="[start, end) s after the first step: feet slip episodes (none by default)")
+    slip_episode_speed_loss: float = Field(
+        0.2, ge=0.0, le=0.5, description="fraction of the leg speed the truth loses in an episode")
+    slip_episode_odom_yaw_rate: float = Field(
+        0.5, ge=-2.0, le=2.0,
+        description="rad/s the leg odometry's yaw rate reports in an episode (not the truth's)")
+    gyro_bias_walk: float = Field(
+        0.0, ge=0.0, le=0.1, description="rad/s/sqrt(s), random walk of the gyro bias (0: constant)")
+    gyro_bias_jumps: List[List[float]] = Field(
+        default_factory=list, description="(s after the first step, rad/s): steps of the gyro bias")
+    odom_covariance_scale: float = Field(
+        1.0, gt=0.0, le=1.0e4,
+        description="the odometry's reported twist variances are this times the true ones "
+                    "(< 1: overconfident, as many drivers are)")
+
+    @field_validator("slip_episodes", "gyro_bias_jumps")
+    @classmethod
+    def _pairs(cls, v: List[List[float]], info) -> List[List[float]]:
+        for pair in v:
+            if len(pair) != 2 or not all(math.isfinite(x) for x in pair):
+                raise ValueError("%s: %r is not a pair of finite numbers" % (info.field_name, pair))
+            if info.field_name == "slip_episodes" and not 0.0 <= pair[0] < pair[1]:
+                raise ValueError("slip_episodes: %r is not [start, end) with 0 <= start < end"
+                                 % (pair,))
+        return v
 
 
 @dataclass(frozen=True)
@@ -81,6 +115,7 @@ class SimState:
         imu_yaw: IMU orientation yaw (rad, drifts with the gyro bias); imu_rate: yaw rate, rad/s.
         pose_measurement: absolute pose in ``map`` when one is due at this step, else None.
         leg_twist: the legs' velocity v (what CHAMP thinks it walks).
+        slipping: inside a slip episode; gyro_bias: the gyro's bias now, rad/s.
     """
 
     t: float
@@ -93,6 +128,8 @@ class SimState:
     imu_rate: float
     pose_measurement: Optional[Pose2]
     leg_twist: Pose2
+    slipping: bool = False
+    gyro_bias: float = 0.0
 
 
 class SimGo1:
@@ -124,7 +161,10 @@ class SimGo1:
         self.z = 0.0
         self._update_height()
         self.t: Optional[float] = None
+        self.t0: Optional[float] = None
         self._next_pose: Optional[float] = None
+        self.gyro_bias = float(config.gyro_bias)
+        self._jumps = sorted((float(a), float(b)) for a, b in config.gyro_bias_jumps)
 
     def _update_height(self) -> None:
         if self.map is None:
@@ -146,19 +186,30 @@ class SimGo1:
         dt = 0.0 if self.t is None else max(0.0, now - self.t)
         if self.t is None:
             self._next_pose = now
+            self.t0 = now
         self.t = now
+        since = now - self.t0   # type: ignore[operator]
+        slipping = any(a <= since < b for a, b in c.slip_episodes)
+        loss = c.slip_episode_speed_loss if slipping else 0.0
+        odom_extra = np.array([0.0, 0.0, c.odom_yaw_bias
+                               + (c.slip_episode_odom_yaw_rate if slipping else 0.0)])
+        while self._jumps and self._jumps[0][0] <= since:
+            self.gyro_bias += self._jumps.pop(0)[1]
+        if c.gyro_bias_walk > 0.0 and dt > 0.0:     # no draw otherwise: defaults unchanged
+            self.gyro_bias += c.gyro_bias_walk * math.sqrt(dt) * float(self.rng.normal())
         noise = self.rng.normal(0.0, 1.0, 3) * np.array([c.velocity_noise_xy, c.velocity_noise_xy,
                                                         c.velocity_noise_yaw])
         n_sub = max(1, int(math.ceil(dt / c.max_step - 1e-9))) if dt > 0 else 0
         h = dt / n_sub if n_sub else 0.0
-        true_twist = (1.0 - c.slip) * self.v + self._walking() * noise
+        gain = np.array([1.0 - c.slip - loss, 1.0 - c.slip - loss, 1.0 - c.slip])
+        true_twist = gain * self.v + self._walking() * noise
         for _ in range(n_sub):
             accel = np.clip((cmd - self.v) / c.time_constant, -self.amax, self.amax)
             self.v = self.v + accel * h
-            true_twist = (1.0 - c.slip) * self.v + self._walking() * noise
+            true_twist = gain * self.v + self._walking() * noise
             self.pose = _integrate(self.pose, true_twist, h)
-            self.odom = _integrate(self.odom, self.v + np.array([0.0, 0.0, c.odom_yaw_bias]), h)
-        imu_rate = float(true_twist[2] + c.gyro_bias + c.gyro_noise * self.rng.normal())
+            self.odom = _integrate(self.odom, self.v + odom_extra, h)
+        imu_rate = float(true_twist[2] + self.gyro_bias + c.gyro_noise * self.rng.normal())
         self.imu_yaw = float(wrap_angle(self.imu_yaw + imu_rate * dt))
         self._update_height()
         measurement = None
@@ -167,12 +218,13 @@ class SimGo1:
                                                         c.pose_noise_yaw])
             measurement = _pose2(self.pose + e)
             self._next_pose = max(self._next_pose + 1.0 / c.pose_rate, now)
-        odom_twist = self.v + np.array([0.0, 0.0, c.odom_yaw_bias])
+        odom_twist = self.v + odom_extra
         return SimState(t=float(now), pose=_pose2(self.pose), z=float(self.z),
                         twist=_pose2(true_twist, wrap=False), odom_pose=_pose2(self.odom),
                         odom_twist=_pose2(odom_twist, wrap=False), imu_yaw=self.imu_yaw,
                         imu_rate=imu_rate, pose_measurement=measurement,
-                        leg_twist=_pose2(self.v, wrap=False))
+                        leg_twist=_pose2(self.v, wrap=False), slipping=slipping,
+                        gyro_bias=self.gyro_bias)
 
     def _walking(self) -> float:
         """The walking factor w in [0, 1] of the velocity noise."""
@@ -190,10 +242,12 @@ class SimGo1:
     def odom_twist_covariance(self) -> np.ndarray:
         """Leg odometry twist covariance [36] (v_x, v_y, v_z, roll, pitch, yaw rates).
 
-        The velocity noise's variance; z, roll and pitch rates are not measured (1e6)."""
+        The velocity noise's variance times ``odom_covariance_scale``; z, roll and pitch rates
+        are not measured (1e6)."""
         c = self.cfg
-        return np.diag([c.velocity_noise_xy ** 2, c.velocity_noise_xy ** 2, 1e6, 1e6, 1e6,
-                        c.velocity_noise_yaw ** 2]).reshape(-1)
+        k = c.odom_covariance_scale
+        return np.diag([k * c.velocity_noise_xy ** 2, k * c.velocity_noise_xy ** 2, 1e6, 1e6, 1e6,
+                        k * c.velocity_noise_yaw ** 2]).reshape(-1)
 
     def imu_covariances(self) -> Tuple[np.ndarray, np.ndarray]:
         """IMU (orientation, angular velocity) covariances [9] each (roll, pitch, yaw)."""
@@ -224,6 +278,58 @@ def joint_positions(t: float, walking: bool) -> List[float]:
         s = math.sin(2.0 * math.pi * GAIT_FREQUENCY * t + phase) if walking else 0.0
         out.extend(a + w * s for a, w in zip(GO1_STAND, GAIT_SWING))
     return out
+
+
+GRAVITY = 9.80665   # m/s^2
+
+
+def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> Tuple[float, float, float, float]:
+    """(x, y, z, w) of the rotation R = Rz(yaw) Ry(pitch) Rx(roll) (REP 103 fixed axes)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+
+
+def quaternion_multiply(a: Sequence[float], b: Sequence[float]) -> Tuple[float, float, float, float]:
+    """The Hamilton product a * b of quaternions (x, y, z, w): rotation b, then a."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+
+
+def _rotation(q: Sequence[float]) -> np.ndarray:
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+@dataclass(frozen=True)
+class ImuReading:
+    """What an IMU reports, in its own frame: angular velocity (rad/s) [3], specific force
+    (m/s^2, gravity +z up at rest) [3], and its attitude in its world frame (x, y, z, w)."""
+
+    angular_velocity: Tuple[float, float, float]
+    linear_acceleration: Tuple[float, float, float]
+    orientation: Tuple[float, float, float, float]
+
+
+def imu_reading(state: SimState, mount: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> ImuReading:
+    """The simulated IMU of ``state`` mounted at rotation ``mount`` (quaternion (x, y, z, w) of
+    the IMU frame in base): the base's yaw rate and gravity (level base, no other acceleration),
+    expressed in the IMU's axes; its attitude is the base's (heading ``imu_yaw``) times the
+    mount."""
+    r_sb = _rotation(mount).T                    # base -> IMU axes
+    w = r_sb @ np.array([0.0, 0.0, state.imu_rate])
+    a = r_sb @ np.array([0.0, 0.0, GRAVITY])
+    q_wb = (0.0, 0.0, math.sin(0.5 * state.imu_yaw), math.cos(0.5 * state.imu_yaw))
+    q = quaternion_multiply(q_wb, mount)
+    return ImuReading((float(w[0]), float(w[1]), float(w[2])),
+                      (float(a[0]), float(a[1]), float(a[2])), tuple(float(v) for v in q))
 
 
 def _integrate(pose: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
@@ -279,6 +385,29 @@ class FrameConfig(StrictModel):
     base_frame: str = Field("", description="robot body frame; '' = <ns>/base_footprint")
 
 
+class ImuMount(StrictModel):
+    """Where the mock's IMU sits: its frame and its pose in the base frame (published as a static
+    TF base_frame -> frame, and its readings expressed in that frame)."""
+
+    frame: str = Field("", description="IMU frame; '' = the base frame (then the mount is zero)")
+    x: float = Field(0.0, ge=-2.0, le=2.0, description="m, in base")
+    y: float = Field(0.0, ge=-2.0, le=2.0, description="m, in base")
+    z: float = Field(0.0, ge=-2.0, le=2.0, description="m, in base")
+    roll: float = Field(0.0, ge=-3.2, le=3.2, description="rad, about base x")
+    pitch: float = Field(0.0, ge=-3.2, le=3.2, description="rad, about base y")
+    yaw: float = Field(0.0, ge=-3.2, le=3.2, description="rad, about base z")
+
+    @model_validator(mode="after")
+    def _mount_needs_a_frame(self) -> "ImuMount":
+        if not self.frame and any(v != 0.0 for v in (self.x, self.y, self.z, self.roll,
+                                                      self.pitch, self.yaw)):
+            raise ValueError("imu: a mount other than zero needs its own frame (imu.frame)")
+        return self
+
+    def quaternion(self) -> Tuple[float, float, float, float]:
+        return quaternion_from_rpy(self.roll, self.pitch, self.yaw)
+
+
 class MockChampConfig(StrictModel):
     """mock_champ_node settings (go1_champ_bridge/config/mock.yaml)."""
 
@@ -306,6 +435,7 @@ class MockChampConfig(StrictModel):
     replay_namespace: str = Field("", description="replay mode: the bag's robot namespace "
                                                   "(e.g. /go1_a); '' = this node's namespace")
     frames: FrameConfig = Field(default_factory=FrameConfig)
+    imu: ImuMount = Field(default_factory=ImuMount)
     sim: SimConfig = Field(default_factory=SimConfig)
 
 
