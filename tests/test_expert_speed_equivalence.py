@@ -103,3 +103,75 @@ def test_time_out_at_the_same_expansion_count(fixture):
     res = planner.plan(maps[row["map"]], _task(row), float(row["ticks"]))
     assert not res.success
     assert res.message == row["message"] == "time budget exceeded after 1536 expansions"
+
+
+def _scalar_move_costs(search):
+    """The move cost table as the plain-Python planner computed it, one move at a time."""
+    from cqtd.planning.astar import MOVES
+    from cqtd.team.kinematics import mounts_from_payload
+    from cqtd.team.timing import segment_min_times
+
+    cs, geom = search.cs, search.geom
+    costs = np.zeros((search.B, 2, len(MOVES)))
+    for b in range(search.B):
+        for m in (0, 1):
+            xy0, yaw0 = search.robots(b, m, 0, 0)
+            for k, (dx, dy, db, q) in enumerate(MOVES):
+                xy1 = mounts_from_payload(np.array([cs.center(dx, dy)]),
+                                          np.array([cs.yaw(b + db)]), geom.mount_distance)[0]
+                yaw1 = yaw0 + cs.yaw(db) + 0.5 * math.pi * q
+                tau = segment_min_times(xy0[None], yaw0[None], xy1[None], yaw1[None],
+                                        geom.velocity_limits)[0]
+                costs[b, m, k] = tau + search.cfg.length_weight * cs.step_m * math.hypot(dx, dy)
+    return costs
+
+
+def test_move_costs_and_goal_distances_match_the_plain_computations(fixture):
+    """The vectorised move cost table equals the move-by-move one, and the compiled Dijkstra
+    the scipy one the planner used, bit for bit, on every fixture map."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from cqtd.planning.astar import _TRANSLATIONS, _Search
+    from cqtd.team.kinematics import closed_chain_robots
+
+    meta, maps, _ = fixture
+    geom = TeamGeometry.load(DEFAULT_CALIBRATION_DIR)
+    seen = set()
+    for row in meta["rows"]:
+        if row["map"] in seen or not row["success"]:
+            continue
+        seen.add(row["map"])
+        emap, task = maps[row["map"]], _task(row)
+        planner = AStarPlanner(geom)
+        res = planner.plan(emap, task, BUDGET_S)
+        assert res.success
+        start_xy = closed_chain_robots(emap, geom, np.array([task.start[:2]]),
+                                       np.array([task.start[2]]))[0]
+        search = _Search(planner, emap, planner.cspace(emap), task, start_xy,
+                         np.array(task.start_headings), math.inf)
+        assert np.array_equal(search._move_cost, _scalar_move_costs(search))
+        cs = search.cs
+        free = cs.valid.any(axis=(0, 1))
+        ny, nx = free.shape
+        jy, jx = np.mgrid[0:ny, 0:nx]
+        cx, cy = cs.center(jx, jy)
+        goal = free & (np.hypot(cx - task.goal[0], cy - task.goal[1])
+                       <= planner.cfg.goal_tolerance_m)
+        src, dst, w = [], [], []
+        for dx, dy in _TRANSLATIONS:
+            a = free[max(0, -dy):ny - max(0, dy), max(0, -dx):nx - max(0, dx)]
+            b = free[max(0, dy):ny - max(0, -dy) or None, max(0, dx):nx - max(0, -dx) or None]
+            iy, ix = np.nonzero(a & b)
+            iy, ix = iy + max(0, -dy), ix + max(0, -dx)
+            src.append(iy * nx + ix)
+            dst.append((iy + dy) * nx + ix + dx)
+            w.append(np.full(len(iy), cs.step_m * math.hypot(dx, dy)))
+        graph = csr_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))),
+                           shape=(ny * nx, ny * nx))
+        expect = dijkstra(graph, directed=True, indices=np.flatnonzero(goal),
+                          min_only=True).reshape(ny, nx)
+        got = search.goal_distances()
+        assert np.isfinite(got).sum() > 1000
+        assert np.array_equal(got, expect)
+    assert len(seen) == 6

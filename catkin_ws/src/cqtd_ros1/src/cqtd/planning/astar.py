@@ -28,7 +28,8 @@ from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan, PlanResult, PlanningFailure, timed_plan
 from cqtd.planning.cspace import FORMATION_OFFSET, LatticeCSpace, build_cspace
 from cqtd.planning.lattice_search import (LatticeProblem, SearchExhausted, SearchTimeout,
-                                         lattice_astar)
+                                         SearchWorkspace, lattice_astar)
+from cqtd.planning.lattice_search import goal_distances as lattice_goal_distances
 from cqtd.team.constraints import check_segments, describe, evaluate_states
 from cqtd.team.kinematics import closed_chain_robots, mounts_from_payload
 from cqtd.team.timing import parametrise, segment_min_times
@@ -81,6 +82,8 @@ class AStarPlanner:
         self.clock = clock
         self._cache: Tuple[Optional[ElevationMap], Optional[LatticeCSpace]] = (None, None)
         self._costs: Tuple[Optional[LatticeCSpace], Optional[np.ndarray]] = (None, None)
+        #: the search's per-state arrays, reused task after task (one search at a time)
+        self.workspace = SearchWorkspace()
 
     def cspace(self, emap: ElevationMap) -> LatticeCSpace:
         """The lattice C-space of ``emap`` (kept for the next task on the same map)."""
@@ -195,21 +198,27 @@ class _Search:
         return xy, np.array([h, h])
 
     def _move_costs(self) -> np.ndarray:
-        """Cost [B, 2, len(MOVES)] of each move from each yaw bin and formation."""
+        """Cost [B, 2, len(MOVES)] of each move from each yaw bin and formation (all moves at
+        once: the same float operations per move as one by one)."""
         cs, geom = self.cs, self.geom
-        costs = np.zeros((self.B, 2, len(MOVES)))
-        for b in range(self.B):
-            for m in (0, 1):
-                xy0, yaw0 = self.robots(b, m, 0, 0)
-                for k, (dx, dy, db, q) in enumerate(MOVES):
-                    xy1 = mounts_from_payload(
-                        np.array([cs.center(dx, dy)]), np.array([cs.yaw(b + db)]),
-                        geom.mount_distance)[0]
-                    yaw1 = yaw0 + cs.yaw(db) + 0.5 * math.pi * q
-                    tau = segment_min_times(xy0[None], yaw0[None], xy1[None], yaw1[None],
-                                            geom.velocity_limits)[0]
-                    costs[b, m, k] = tau + self.cfg.length_weight * cs.step_m * math.hypot(dx, dy)
-        return costs
+        B, M = self.B, len(MOVES)
+        mv = np.array(MOVES, dtype=np.int64)                     # [M, 4]
+        b = np.repeat(np.arange(B), 2 * M)                        # [B * 2 * M], (b, m, k) order
+        m = np.tile(np.repeat(np.arange(2), M), B)
+        k = np.tile(np.arange(M), 2 * B)
+        dx, dy, db, q = mv[k, 0], mv[k, 1], mv[k, 2], mv[k, 3]
+        c0x, c0y = cs.center(0, 0)
+        xy0 = mounts_from_payload(np.stack([np.full(len(b), c0x), np.full(len(b), c0y)], 1),
+                                  cs.yaw(b), geom.mount_distance)
+        h0 = cs.yaw(b) + np.array(FORMATION_OFFSET)[m]
+        yaw0 = np.stack([h0, h0], axis=1)
+        c1x, c1y = cs.center(dx, dy)
+        xy1 = mounts_from_payload(np.stack([c1x, c1y], 1), cs.yaw(b + db), geom.mount_distance)
+        yaw1 = yaw0 + cs.yaw(db)[:, None] + (0.5 * math.pi * q)[:, None]
+        tau = segment_min_times(xy0, yaw0, xy1, yaw1, geom.velocity_limits)
+        extra = np.array([self.cfg.length_weight * cs.step_m * math.hypot(ddx, ddy)
+                          for ddx, ddy, _, _ in MOVES])
+        return (tau + extra[k]).reshape(B, 2, M)
 
     def _start_vertices(self) -> Dict[int, Tuple[float, List[np.ndarray], List[np.ndarray]]]:
         """Vertices joined to the exact start: (cost, connector xys, connector yaws)."""
@@ -217,7 +226,7 @@ class _Search:
         fx = (task.start[0] - cs.origin[0]) / cs.step_m
         fy = (task.start[1] - cs.origin[1]) / cs.step_m
         fb = task.start[2] / (2.0 * math.pi / self.B)
-        out = {}
+        candidates = []
         for jx in (math.floor(fx), math.floor(fx) + 1):
             for jy in (math.floor(fy), math.floor(fy) + 1):
                 for b in (math.floor(fb), math.floor(fb) + 1):
@@ -235,16 +244,23 @@ class _Search:
                         yaw_a = self.start_yaw + dpsi
                         line = float(cs.yaw(bb)) + FORMATION_OFFSET[m]
                         yaw_b = _nearest_line(yaw_a, line)
-                        xys = [self.start_xy, xy_v, xy_v]
-                        yaws = [self.start_yaw, yaw_a, yaw_b]
-                        arr_xy, arr_yaw = np.array(xys), np.array(yaws)
-                        masks = check_segments(self.emap, geom, arr_xy[:-1], arr_yaw[:-1],
-                                               arr_xy[1:], arr_yaw[1:]).violations
-                        if masks.any():
-                            continue
-                        cost = float(parametrise(arr_xy, arr_yaw, geom.velocity_limits)[-1])
-                        if s not in out or cost < out[s][0]:
-                            out[s] = (cost, xys, yaws)
+                        candidates.append((s, [self.start_xy, xy_v, xy_v],
+                                           [self.start_yaw, yaw_a, yaw_b]))
+        out: Dict[int, Tuple[float, List[np.ndarray], List[np.ndarray]]] = {}
+        if not candidates:
+            return out
+        # Both connector segments of every candidate in one check (per-segment results do
+        # not depend on what else is checked with them).
+        arr_xy = np.array([xys for _, xys, _ in candidates])      # [C, 3, 2, 2]
+        arr_yaw = np.array([yaws for _, _, yaws in candidates])   # [C, 3, 2]
+        masks = check_segments(self.emap, geom, arr_xy[:, :-1], arr_yaw[:, :-1],
+                               arr_xy[:, 1:], arr_yaw[:, 1:]).violations.reshape(-1, 2)
+        for (s, xys, yaws), mask, cxy, cyaw in zip(candidates, masks, arr_xy, arr_yaw):
+            if mask.any():
+                continue
+            cost = float(parametrise(cxy, cyaw, geom.velocity_limits)[-1])
+            if s not in out or cost < out[s][0]:
+                out[s] = (cost, xys, yaws)
         return out
 
     def goal_distances(self) -> np.ndarray:
@@ -256,9 +272,6 @@ class _Search:
         cannot reach the goal get inf and are never expanded."""
         if self._goal_dist is not None:
             return self._goal_dist
-        from scipy.sparse import csr_matrix
-        from scipy.sparse.csgraph import dijkstra
-
         cs, task = self.cs, self.task
         free = cs.valid.any(axis=(0, 1))
         ny, nx = free.shape
@@ -266,24 +279,9 @@ class _Search:
         cx, cy = cs.center(jx, jy)
         goal = free & (np.hypot(cx - task.goal[0], cy - task.goal[1])
                        <= self.cfg.goal_tolerance_m)
-        src, dst, w = [], [], []
-        for dx, dy in _TRANSLATIONS:
-            a = free[max(0, -dy):ny - max(0, dy), max(0, -dx):nx - max(0, dx)]
-            b = free[max(0, dy):ny - max(0, -dy) or None, max(0, dx):nx - max(0, -dx) or None]
-            both = a & b
-            iy, ix = np.nonzero(both)
-            iy = iy + max(0, -dy)
-            ix = ix + max(0, -dx)
-            src.append(iy * nx + ix)
-            dst.append((iy + dy) * nx + ix + dx)
-            w.append(np.full(len(iy), cs.step_m * math.hypot(dx, dy)))
-        graph = csr_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))),
-                           shape=(ny * nx, ny * nx))
-        goals = np.flatnonzero(goal)
-        if goals.size == 0:
-            dist = np.full((ny, nx), np.inf)
-        else:
-            dist = dijkstra(graph, directed=True, indices=goals, min_only=True).reshape(ny, nx)
+        weights = np.array([cs.step_m * math.hypot(dx, dy) for dx, dy in _TRANSLATIONS])
+        dist = lattice_goal_distances(free, goal, np.array(_TRANSLATIONS, dtype=np.int64),
+                                      weights)
         self._goal_dist = dist
         return dist
 
@@ -340,7 +338,8 @@ class _Search:
         try:
             chain, self.expansions = lattice_astar(self.problem(), starts, blocked,
                                                    self.p.clock, self.deadline,
-                                                   self.expansions)
+                                                   self.expansions,
+                                                   workspace=self.p.workspace)
         except SearchTimeout as stop:
             self.expansions = stop.expansions
             raise PlanningFailure("time budget exceeded after %d expansions"
@@ -356,23 +355,28 @@ class _Search:
         """Robots' xy [L, 2, 2], actual headings [L, 2], and the (state, move) of each segment
         (None for the start connector's segments)."""
         _, xys, yaws = self._starts[chain[0][0]]
-        xy = list(xys)
+        cs = self.cs
+        states = np.array([s for s, _ in chain[1:]], dtype=np.int64)
+        bm, rest = np.divmod(states, self.plane)
+        jy, jx = np.divmod(rest, self.nx)
+        cx, cy = cs.center(jx, jy)
+        verts = mounts_from_payload(np.stack([cx, cy], axis=1).reshape(-1, 2),
+                                    cs.yaw(bm // 2), self.geom.mount_distance)
+        xy = list(xys) + list(verts)
         yaw = list(yaws)
         edges: List[Optional[Tuple[int, int]]] = [None] * (len(xys) - 1)
         head = yaws[-1].copy()
         for (prev, _), (s, k) in zip(chain[:-1], chain[1:]):
-            b, m, jy, jx = self.decode(s)
             _, _, db, q = MOVES[k]
             head = head + db * (2.0 * math.pi / self.B) + 0.5 * math.pi * q
-            xy.append(self.robots(b, m, jy, jx)[0])
             yaw.append(head.copy())
             edges.append((prev, k))
+        xy_a, yaw_a = np.array(xy), np.array(yaw)
         # Drop repeated states (a connector of zero length).
-        keep = [0] + [i for i in range(1, len(xy))
-                      if np.abs(xy[i] - xy[i - 1]).max() > 1e-12
-                      or np.abs(yaw[i] - yaw[i - 1]).max() > 1e-12]
-        return (np.array([xy[i] for i in keep]), np.array([yaw[i] for i in keep]),
-                [edges[i - 1] for i in keep[1:]])
+        moved = ((np.abs(np.diff(xy_a, axis=0)).reshape(len(xy_a) - 1, -1).max(axis=1) > 1e-12)
+                 | (np.abs(np.diff(yaw_a, axis=0)).max(axis=1) > 1e-12))
+        keep = [0] + [i + 1 for i in np.flatnonzero(moved)]
+        return xy_a[keep], yaw_a[keep], [edges[i - 1] for i in keep[1:]]
 
 
 def shortcut_translations(emap: ElevationMap, geom: TeamGeometry, xy: np.ndarray,

@@ -13,7 +13,7 @@ State s = ((b * 2 + m) * ny + jy) * nx + jx (yaw bin b, formation m, lattice cel
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, List, Set, Tuple
+from typing import Callable, Iterable, List, Optional, Set, Tuple
 
 import numba
 import numpy as np
@@ -181,9 +181,8 @@ def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_b
             if closed[s]:
                 continue
             closed[s] = 1
-            if frm >= 0:
-                parent[s] = frm
-                parent_move[s] = via
+            parent[s] = frm           # -1 for a start entry: the chain ends there
+            parent_move[s] = via
             exp += 1
             if exp % stride == 0:
                 ctr[_PENDING] = s
@@ -241,9 +240,32 @@ def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_b
                           gn, ns, s, k)
 
 
+class SearchWorkspace:
+    """The per-state arrays of the search, kept between searches over lattices of the same
+    size (allocating and faulting in ~30 MB per search cost more than the search itself on
+    easy tasks). Only ``g`` and ``closed`` are reset: a closed state's parent is written when
+    it closes, and only closed states' parents are read."""
+
+    def __init__(self):
+        self.n_states = -1
+        self.heap = np.empty((1 << 14, 5))
+
+    def reset(self, n_states: int) -> None:
+        if n_states != self.n_states:
+            self.n_states = n_states
+            self.g = np.full(n_states, np.inf)
+            self.closed = np.zeros(n_states, np.uint8)
+            self.parent = np.empty(n_states, np.int64)
+            self.parent_move = np.empty(n_states, np.int64)
+        else:
+            self.g.fill(np.inf)
+            self.closed.fill(0)
+
+
 def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
                   blocked: Set[Tuple[int, int]], clock: Callable[[], float], deadline: float,
-                  expansions: int = 0, stride: int = CLOCK_EVERY
+                  expansions: int = 0, stride: int = CLOCK_EVERY,
+                  workspace: Optional[SearchWorkspace] = None
                   ) -> Tuple[List[Tuple[int, int]], int]:
     """Weighted A* from ``starts`` ((state, cost) pairs) to a state in the goal cell and bin.
 
@@ -253,6 +275,7 @@ def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
             that is a multiple of ``stride`` (the plain-Python search read it every
             CLOCK_EVERY).
         expansions: the count carried over from earlier searches of the same task.
+        workspace: arrays to reuse (one search at a time per workspace); None = new ones.
 
     Returns:
         (chain, expansions): the chain of (state, move into it; -1 for the first state) from
@@ -265,12 +288,11 @@ def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
     ny, nx = p.dist.shape
     n_states = p.valid.shape[0]
     n_moves = p.moves.shape[0]
-    g = np.full(n_states, np.inf)
-    closed = np.zeros(n_states, np.uint8)
-    parent = np.full(n_states, -1, np.int64)
-    parent_move = np.full(n_states, -1, np.int64)
+    ws = workspace or SearchWorkspace()
+    ws.reset(n_states)
+    g, closed, parent, parent_move = ws.g, ws.closed, ws.parent, ws.parent_move
     blocked_keys = np.array(sorted(s * n_moves + k for s, k in blocked), dtype=np.int64)
-    heap = np.empty((1 << 14, 5))
+    heap = ws.heap
     n = 0
     for s, c in starts:
         rest = s % (ny * nx)
@@ -279,7 +301,7 @@ def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
         f = c + _heuristic(p.dist, p.heading_cost, p.vmax, p.length_weight, p.weight,
                            p.has_yaw, b, rest // nx, rest % nx)
         if n + _HEADROOM >= len(heap):
-            heap = np.concatenate([heap, np.empty_like(heap)])
+            heap = ws.heap = np.concatenate([heap, np.empty_like(heap)])
         n = _push(heap, n, f, c, s, -1, -1)
     ctr = np.array([n, expansions, -1, -1], dtype=np.int64)
     pend_g = np.zeros(1)
@@ -293,7 +315,7 @@ def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
         if code == _EXHAUSTED:
             raise SearchExhausted(int(ctr[_EXPANSIONS]))
         if code == _ROOM:
-            heap = np.concatenate([heap, np.empty_like(heap)])
+            heap = ws.heap = np.concatenate([heap, np.empty_like(heap)])
         elif clock() > deadline:
             raise SearchTimeout(int(ctr[_EXPANSIONS]))
     chain = [(int(ctr[_GOAL]), -1)]
@@ -302,3 +324,103 @@ def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
         chain[-1] = (s, int(parent_move[s]))
         chain.append((int(parent[s]), -1))
     return chain[::-1], int(ctr[_EXPANSIONS])
+
+
+@numba.njit(cache=True, nogil=True)
+def _dijkstra(free, goal, steps, weights):
+    """Multi-source Dijkstra on the lattice cells (see ``goal_distances``)."""
+    ny, nx = free.shape
+    dist = np.full((ny, nx), np.inf)
+    done = np.zeros((ny, nx), np.uint8)
+    cap = 1024
+    hd = np.empty(cap)
+    hc = np.empty(cap, np.int64)
+    n = 0
+    for iy in range(ny):
+        for ix in range(nx):
+            if goal[iy, ix]:
+                dist[iy, ix] = 0.0
+                if n == cap:
+                    hd = np.concatenate((hd, np.empty(cap)))
+                    hc = np.concatenate((hc, np.empty(cap, np.int64)))
+                    cap *= 2
+                n = _push_cell(hd, hc, n, 0.0, iy * nx + ix)
+    while n > 0:
+        d = hd[0]
+        c = hc[0]
+        n = _pop_cell(hd, hc, n)
+        iy = c // nx
+        ix = c % nx
+        if done[iy, ix]:
+            continue
+        done[iy, ix] = 1
+        for t in range(steps.shape[0]):
+            jx = ix + steps[t, 0]
+            jy = iy + steps[t, 1]
+            if jx < 0 or jx >= nx or jy < 0 or jy >= ny or not free[jy, jx] or done[jy, jx]:
+                continue
+            nd = d + weights[t]
+            if nd < dist[jy, jx]:
+                dist[jy, jx] = nd
+                if n == cap:
+                    hd = np.concatenate((hd, np.empty(cap)))
+                    hc = np.concatenate((hc, np.empty(cap, np.int64)))
+                    cap *= 2
+                n = _push_cell(hd, hc, n, nd, jy * nx + jx)
+    return dist
+
+
+@numba.njit(cache=True, nogil=True)
+def _push_cell(hd, hc, n, d, c):
+    i = n
+    while i > 0:
+        up = (i - 1) >> 1
+        if not (d < hd[up] or (d == hd[up] and c < hc[up])):
+            break
+        hd[i] = hd[up]
+        hc[i] = hc[up]
+        i = up
+    hd[i] = d
+    hc[i] = c
+    return n + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _pop_cell(hd, hc, n):
+    n -= 1
+    if n == 0:
+        return 0
+    d, c = hd[n], hc[n]
+    i = 0
+    while True:
+        k = 2 * i + 1
+        if k >= n:
+            break
+        if k + 1 < n and (hd[k + 1] < hd[k] or (hd[k + 1] == hd[k] and hc[k + 1] < hc[k])):
+            k += 1
+        if not (hd[k] < d or (hd[k] == d and hc[k] < c)):
+            break
+        hd[i] = hd[k]
+        hc[i] = hc[k]
+        i = k
+    hd[i] = d
+    hc[i] = c
+    return n
+
+
+def goal_distances(free: np.ndarray, goal: np.ndarray, steps: np.ndarray,
+                   weights: np.ndarray) -> np.ndarray:
+    """Shortest path lengths [ny, nx] (m) from the ``goal`` cells over the ``free`` cells.
+
+    Args:
+        free, goal: bool [ny, nx]; goal cells are free.
+        steps: int64 [T, 2], the (dx, dy) cell moves; weights: float64 [T], their lengths, m.
+
+    An edge joins two free cells one step apart; a cell the goal cannot reach gets inf. Any
+    correct Dijkstra returns the same floats here (each distance is the least, over paths,
+    of the sums taken from the goal outward, and adding a positive weight is monotone), so
+    this equals what ``scipy.sparse.csgraph.dijkstra`` returned on the same graph.
+    """
+    return _dijkstra(np.ascontiguousarray(free), np.ascontiguousarray(goal),
+                     np.ascontiguousarray(steps, dtype=np.int64),
+                     np.ascontiguousarray(weights, dtype=np.float64))
