@@ -16,6 +16,7 @@ import numpy as np
 
 from cqtd.angles import angle_diff
 from cqtd.calibration import TeamGeometry
+from cqtd.team.cell_scan import payload_gaps, robot_steps
 from cqtd.team.kinematics import team_pose
 from cqtd.terrain.elevation_map import ElevationMap
 
@@ -78,14 +79,20 @@ def evaluate_states(emap: ElevationMap, geom: TeamGeometry, robots_xy: np.ndarra
     steps = np.zeros((n, 2))
 
     # Robots: every cell under the box within step height of the robot's height (Eq. 7).
+    # The cell loops run compiled (``cell_scan``), bit-equal to ``cells_in_rectangles``.
+    e = emap.elevation
+    ox, oy = float(emap.origin[0]), float(emap.origin[1])
+    res = float(emap.resolution)
+    x0, x1, y0, y1 = (float(v) for v in emap.extent)
     for i in range(2):
-        h, _, inside, leaves = emap.cells_in_rectangles(
-            pose.robots_xy[:, i, 0], pose.robots_xy[:, i, 1], pose.robot_yaw[:, i],
-            -0.5 * geom.footprint_length[i], 0.5 * geom.footprint_length[i],
-            0.5 * geom.footprint_width[i])
-        dev = np.abs(h - pose.robot_z[:, i:i + 1])
-        dev = np.where(inside, dev, 0.0)   # NaN (unknown cell or robot height) stays NaN inside
-        step = np.max(dev, axis=1) if dev.shape[1] else np.zeros(n)
+        cx = np.ascontiguousarray(pose.robots_xy[:, i, 0], dtype=np.float64)
+        cy = np.ascontiguousarray(pose.robots_xy[:, i, 1], dtype=np.float64)
+        yaw = np.ascontiguousarray(pose.robot_yaw[:, i], dtype=np.float64)
+        step, leaves = robot_steps(
+            e, ox, oy, res, x0, x1, y0, y1, cx, cy, np.cos(yaw), np.sin(yaw),
+            np.full(n, -0.5 * geom.footprint_length[i]),
+            np.full(n, 0.5 * geom.footprint_length[i]), float(0.5 * geom.footprint_width[i]),
+            np.ascontiguousarray(pose.robot_z[:, i], dtype=np.float64))
         bad = leaves | ~(step <= geom.step_height[i])
         steps[:, i] = step
         mask |= bad.astype(np.int64) << Violation(i)
@@ -98,14 +105,14 @@ def evaluate_states(emap: ElevationMap, geom: TeamGeometry, robots_xy: np.ndarra
     length = np.hypot(ab[:, 0], ab[:, 1])
     safe_len = np.where(length > 1e-9, length, 1e-9)
     t_over = geom.overhang / geom.mount_distance
-    h, lx, inside, leaves = emap.cells_in_rectangles(
-        a[:, 0], a[:, 1], pose.payload[:, 3], -t_over * safe_len, (1.0 + t_over) * safe_len,
-        0.5 * geom.payload_width)
-    t = lx / safe_len[:, None]
-    bottom = a[:, 2:3] + t * (b[:, 2:3] - a[:, 2:3])
-    gap = np.where(inside, bottom - h - geom.clearance, np.inf)
-    min_gap = np.min(gap, axis=1) if gap.shape[1] else np.full(n, np.inf)
-    bad_payload = leaves | ~(min_gap >= 0.0) | ~np.isfinite(bottom[:, 0])
+    psi = np.ascontiguousarray(pose.payload[:, 3], dtype=np.float64)
+    min_gap, first_finite, leaves = payload_gaps(
+        e, ox, oy, res, x0, x1, y0, y1, np.ascontiguousarray(a[:, 0]),
+        np.ascontiguousarray(a[:, 1]), np.cos(psi), np.sin(psi), -t_over * safe_len,
+        (1.0 + t_over) * safe_len, float(0.5 * geom.payload_width),
+        np.ascontiguousarray(a[:, 2]), np.ascontiguousarray(b[:, 2]), safe_len,
+        float(geom.clearance))
+    bad_payload = leaves | ~(min_gap >= 0.0) | ~first_finite
     mask |= bad_payload.astype(np.int64) << Violation.PAYLOAD_TERRAIN
 
     # Kinematic constraint (3-D mount distance) and payload pitch.
