@@ -112,3 +112,80 @@ def test_compiled_cell_loops_match_the_array_version(seed, overrides):
     assert (v == 0).any()
     for rule in (Violation.ROBOT_1_TERRAIN, Violation.PAYLOAD_TERRAIN, Violation.MOUNT_DISTANCE):
         assert (v & (1 << rule)).any() and ((v & (1 << rule)) == 0).any()
+
+
+# ---------------------------------------------------------------- build_cspace's stencil loops
+def _reference_view(grid, shape):
+    H, pad, k = grid
+    ny, nx = H.shape[0] - 2 * pad, H.shape[1] - 2 * pad
+
+    def view(dx, dy):
+        return H[pad + dy:pad + dy + ny:k, pad + dx:pad + dx + nx:k][:shape[0], :shape[1]]
+    return view
+
+
+def reference_step_ok(grid, stencil, z_r, step):
+    """``cspace._step_ok`` of revision 977404d (one shifted-array operation per cell)."""
+    view = _reference_view(grid, z_r.shape)
+    ix, iy, _ = stencil
+    worst = np.zeros_like(z_r)
+    for dx, dy in zip(ix, iy):
+        worst = np.maximum(worst, np.abs(view(int(dx), int(dy)) - z_r))
+    return worst <= step
+
+
+def reference_payload_ok(grid, geom, a_off, psi, za, zb, res):
+    """``cspace._payload_ok`` of revision 977404d."""
+    from cqtd.planning.cspace import _rect_stencil
+
+    view = _reference_view(grid, za.shape)
+    D = geom.mount_distance / res
+    t_over = geom.overhang / geom.mount_distance
+    ix, iy, lx = _rect_stencil(a_off, psi, -t_over * D, (1 + t_over) * D,
+                               0.5 * geom.payload_width / res)
+    worst = np.full_like(za, -np.inf)
+    for dx, dy, x in zip(ix, iy, lx):
+        t = x / D
+        worst = np.maximum(worst, view(int(dx), int(dy)) + geom.clearance - (za + t * (zb - za)))
+    return worst <= 0.0
+
+
+@pytest.mark.parametrize("seed, overrides", MAPS[:2] + MAPS[3:])
+def test_compiled_cspace_loops_match_the_array_version(seed, overrides, monkeypatch):
+    from cqtd.planning import cspace
+
+    emap = generate_terrain(seed, TerrainConfig(**overrides))[0]
+    for geom in (default_geometry(), default_geometry().widened(0.1)):
+        got = cspace.build_cspace(emap, geom)
+        with monkeypatch.context() as m:
+            m.setattr(cspace, "_step_ok", reference_step_ok)
+            m.setattr(cspace, "_payload_ok", reference_payload_ok)
+            want = cspace.build_cspace(emap, geom)
+        assert np.array_equal(got.valid, want.valid)
+        assert np.array_equal(got.turnable, want.turnable)
+        assert 0.2 < got.valid.mean() < 0.95
+
+
+def test_cspace_loops_at_their_thresholds():
+    """Thresholds exactly at (and a float64 hair around) the float32 deviations: the compiled
+    loops compare as numpy did (the float64 scalar cast to float32)."""
+    from cqtd.planning import cspace
+
+    rng = np.random.default_rng(0)
+    pad, k = 6, 2
+    H = rng.normal(0.0, 0.1, (40 + 2 * pad, 36 + 2 * pad)).astype(np.float32)
+    H[pad + 5, pad + 7] = np.nan
+    grid = (H, pad, k)
+    z_r = rng.normal(0.0, 0.1, (20, 18)).astype(np.float32)
+    stencil = (rng.integers(-4, 5, 9), rng.integers(-4, 5, 9), None)
+    view = _reference_view(grid, z_r.shape)
+    worst = np.zeros_like(z_r)
+    for dx, dy in zip(stencil[0], stencil[1]):
+        worst = np.maximum(worst, np.abs(view(int(dx), int(dy)) - z_r))
+    for w in worst.reshape(-1)[:40]:
+        if not np.isfinite(w):
+            continue
+        for step in (float(w), float(w) * (1 + 1e-9), float(w) * (1 - 1e-9),
+                     float(np.nextafter(w, np.float32(1))), float(np.nextafter(w, np.float32(0)))):
+            assert np.array_equal(cspace._step_ok(grid, stencil, z_r, step),
+                                  reference_step_ok(grid, stencil, z_r, step))

@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import List, Tuple
 
+import numba
 import numpy as np
 
 from cqtd.calibration import TeamGeometry
@@ -82,6 +83,8 @@ def build_cspace(emap: ElevationMap, geom: TeamGeometry, step_m: float = 0.1,
         """H at lattice cells shifted by (dx, dy) cells, [len(jy), len(jx)]."""
         return H[pad + dy:pad + dy + ny:k, pad + dx:pad + dx + nx:k][:shape[0], :shape[1]]
 
+    grid = (H, pad, k)    # what the compiled stencil loops read: H[pad + dy + a k, pad + dx + b k]
+
     # Centres (m) of the lattice vertices, for the map-edge test.
     cx = emap.origin[0] + jx * res
     cy = emap.origin[1] + jy * res
@@ -100,13 +103,13 @@ def build_cspace(emap: ElevationMap, geom: TeamGeometry, step_m: float = 0.1,
             z_mount.append(z_r + geom.mount_height[i])
             half_diag = 0.5 * float(np.hypot(geom.footprint_length[i], geom.footprint_width[i]))
             disc = _disc_stencil(off / res, half_diag / res)
-            disc_ok &= _step_ok(view, disc, z_r, geom.step_height[i])
+            disc_ok &= _step_ok(grid, disc, z_r, geom.step_height[i])
             for m in (SIDE_BY_SIDE, IN_LINE):
                 theta = psi + FORMATION_OFFSET[m]
                 st = _rect_stencil(off / res, theta, -0.5 * geom.footprint_length[i] / res,
                                    0.5 * geom.footprint_length[i] / res,
                                    0.5 * geom.footprint_width[i] / res)
-                ok = _step_ok(view, st, z_r, geom.step_height[i])
+                ok = _step_ok(grid, st, z_r, geom.step_height[i])
                 corners = _rect_corners(off, theta, 0.5 * geom.footprint_length[i],
                                         0.5 * geom.footprint_width[i])
                 robot_ok[m].append(ok & _inside_map(cx, cy, corners, (x0, x1, y0, y1)))
@@ -114,7 +117,7 @@ def build_cspace(emap: ElevationMap, geom: TeamGeometry, step_m: float = 0.1,
         dz = zb - za
         chain_ok = ((np.abs(dz) <= D * math.sin(geom.max_pitch))
                     & (np.abs(np.sqrt(D * D + dz * dz) - D) <= geom.distance_tolerance))
-        payload_ok = chain_ok & _payload_ok(view, geom, offsets[0] / res, psi, za, zb, res)
+        payload_ok = chain_ok & _payload_ok(grid, geom, offsets[0] / res, psi, za, zb, res)
         t_over = geom.overhang / D
         corners = _rect_corners(offsets[0], psi, None, 0.5 * geom.payload_width,
                                 x_lo=-t_over * D, x_hi=(1 + t_over) * D)
@@ -159,27 +162,76 @@ def _disc_stencil(center: np.ndarray, radius: float):
     return ix[keep], iy[keep], None
 
 
-def _step_ok(view, stencil, z_r: np.ndarray, step: float) -> np.ndarray:
-    """Every stencil cell within ``step`` of the robot height (NaN anywhere fails)."""
+def _step_ok(grid, stencil, z_r: np.ndarray, step: float) -> np.ndarray:
+    """Every stencil cell within ``step`` of the robot height (NaN anywhere fails).
+
+    float32 throughout, as the numpy expression ``max |view(dx, dy) - z_r| <= step`` over a
+    float32 grid computed it (numpy < 2 casts the scalar ``step`` to float32)."""
     ix, iy, _ = stencil
-    worst = np.zeros_like(z_r)
-    for dx, dy in zip(ix, iy):
-        worst = np.maximum(worst, np.abs(view(int(dx), int(dy)) - z_r))  # NaN propagates
-    return worst <= step
+    H, pad, k = grid
+    return _step_ok_kernel(H, pad, k, np.asarray(ix, np.int64), np.asarray(iy, np.int64),
+                           np.ascontiguousarray(z_r, dtype=np.float32), np.float32(step))
 
 
-def _payload_ok(view, geom: TeamGeometry, a_off: np.ndarray, psi: float, za: np.ndarray,
+def _payload_ok(grid, geom: TeamGeometry, a_off: np.ndarray, psi: float, za: np.ndarray,
                 zb: np.ndarray, res: float) -> np.ndarray:
-    """Cells under the payload stay ``clearance`` below its bottom (Eqs. 4, 13)."""
+    """Cells under the payload stay ``clearance`` below its bottom (Eqs. 4, 13).
+
+    Per stencil cell at axial fraction t: H + clearance - (za + t (zb - za)) <= 0, in float32
+    as the numpy expression over the float32 grid computed it (t and the clearance cast to
+    float32 first)."""
     D = geom.mount_distance / res
     t_over = geom.overhang / geom.mount_distance
     ix, iy, lx = _rect_stencil(a_off, psi, -t_over * D, (1 + t_over) * D,
                                0.5 * geom.payload_width / res)
-    worst = np.full_like(za, -np.inf)
-    for dx, dy, x in zip(ix, iy, lx):
-        t = x / D
-        worst = np.maximum(worst, view(int(dx), int(dy)) + geom.clearance - (za + t * (zb - za)))
-    return worst <= 0.0
+    H, pad, k = grid
+    t32 = (np.asarray(lx, dtype=np.float64) / D).astype(np.float32)
+    return _payload_ok_kernel(H, pad, k, np.asarray(ix, np.int64), np.asarray(iy, np.int64),
+                              t32, np.float32(geom.clearance),
+                              np.ascontiguousarray(za, dtype=np.float32),
+                              np.ascontiguousarray(zb, dtype=np.float32))
+
+
+@numba.njit(cache=True, nogil=True)
+def _step_ok_kernel(H, pad, k, ix, iy, z_r, step):
+    ly, lx = z_r.shape
+    out = np.zeros((ly, lx), np.bool_)
+    for a in range(ly):
+        for b in range(lx):
+            z = z_r[a, b]
+            worst = np.float32(0.0)
+            ok = True
+            for c in range(ix.shape[0]):
+                d = abs(H[pad + iy[c] + a * k, pad + ix[c] + b * k] - z)
+                if math.isnan(d):
+                    ok = False
+                    break
+                if d > worst:
+                    worst = d
+            out[a, b] = ok and worst <= step
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _payload_ok_kernel(H, pad, k, ix, iy, t32, clearance, za, zb):
+    ly, lx = za.shape
+    out = np.zeros((ly, lx), np.bool_)
+    for a in range(ly):
+        for b in range(lx):
+            z0 = za[a, b]
+            rise = zb[a, b] - z0
+            worst = np.float32(-np.inf)
+            ok = True
+            for c in range(ix.shape[0]):
+                v = (H[pad + iy[c] + a * k, pad + ix[c] + b * k] + clearance) \
+                    - (z0 + t32[c] * rise)
+                if math.isnan(v):
+                    ok = False
+                    break
+                if v > worst:
+                    worst = v
+            out[a, b] = ok and worst <= 0.0
+    return out
 
 
 def _rect_corners(center: np.ndarray, theta: float, half_len, half_w: float,
