@@ -397,14 +397,33 @@ def shortcut_translations(emap: ElevationMap, geom: TeamGeometry, xy: np.ndarray
             continue
         while i < j:                    # farthest valid straight segment from i within the run
             lo, hi = i + 1, j
+            ok: Dict[int, bool] = {}
             while lo < hi:
                 mid = (lo + hi + 1) // 2
-                ok = check_segments(emap, geom, xy[i:i + 1], yaw[i:i + 1], xy[mid:mid + 1],
-                                    yaw[mid:mid + 1]).violations[0] == 0
-                lo, hi = (mid, hi) if ok else (lo, mid - 1)
+                if mid not in ok:       # this probe and the next levels' in one check
+                    probes = _bisection_probes(lo, hi, _PROBE_LEVELS)
+                    masks = check_segments(emap, geom, xy[[i] * len(probes)],
+                                           yaw[[i] * len(probes)], xy[probes],
+                                           yaw[probes]).violations
+                    ok.update(zip(probes, (masks == 0).tolist()))
+                lo, hi = (mid, hi) if ok[mid] else (lo, mid - 1)
             i = lo
             keep.append(i)
     return xy[keep], yaw[keep]
+
+
+#: Levels of the bisection in ``shortcut_translations`` checked per call (up to 2^n - 1
+#: segments: fewer calls; each segment's verdict does not depend on the others checked).
+_PROBE_LEVELS = 3
+
+
+def _bisection_probes(lo: int, hi: int, levels: int) -> List[int]:
+    """The midpoints the bisection over (lo, hi] may test in its next ``levels`` steps."""
+    if levels == 0 or lo >= hi:
+        return []
+    mid = (lo + hi + 1) // 2
+    return ([mid] + _bisection_probes(mid, hi, levels - 1)
+            + _bisection_probes(lo, mid - 1, levels - 1))
 
 
 def _nearest_line(headings: np.ndarray, line_yaw: float) -> np.ndarray:

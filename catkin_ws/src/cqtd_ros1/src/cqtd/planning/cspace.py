@@ -194,44 +194,35 @@ def _payload_ok(grid, geom: TeamGeometry, a_off: np.ndarray, psi: float, za: np.
 
 @numba.njit(cache=True, nogil=True)
 def _step_ok_kernel(H, pad, k, ix, iy, z_r, step):
+    """max over the stencil of |H - z_r| <= step, NaN-propagating as np.maximum (float32)."""
     ly, lx = z_r.shape
-    out = np.zeros((ly, lx), np.bool_)
-    for a in range(ly):
-        for b in range(lx):
-            z = z_r[a, b]
-            worst = np.float32(0.0)
-            ok = True
-            for c in range(ix.shape[0]):
-                d = abs(H[pad + iy[c] + a * k, pad + ix[c] + b * k] - z)
-                if math.isnan(d):
-                    ok = False
-                    break
-                if d > worst:
-                    worst = d
-            out[a, b] = ok and worst <= step
-    return out
+    worst = np.zeros((ly, lx), np.float32)
+    for c in range(ix.shape[0]):
+        for a in range(ly):
+            row = pad + iy[c] + a * k
+            col = pad + ix[c]
+            for b in range(lx):
+                d = abs(H[row, col + b * k] - z_r[a, b])
+                w = worst[a, b]
+                worst[a, b] = d if (d > w or d != d) else w
+    return worst <= step
 
 
 @numba.njit(cache=True, nogil=True)
 def _payload_ok_kernel(H, pad, k, ix, iy, t32, clearance, za, zb):
+    """max over the stencil of H + clearance - (za + t (zb - za)) <= 0 (float32, as above)."""
     ly, lx = za.shape
-    out = np.zeros((ly, lx), np.bool_)
-    for a in range(ly):
-        for b in range(lx):
-            z0 = za[a, b]
-            rise = zb[a, b] - z0
-            worst = np.float32(-np.inf)
-            ok = True
-            for c in range(ix.shape[0]):
-                v = (H[pad + iy[c] + a * k, pad + ix[c] + b * k] + clearance) \
-                    - (z0 + t32[c] * rise)
-                if math.isnan(v):
-                    ok = False
-                    break
-                if v > worst:
-                    worst = v
-            out[a, b] = ok and worst <= 0.0
-    return out
+    worst = np.full((ly, lx), -np.inf, np.float32)
+    for c in range(ix.shape[0]):
+        t = t32[c]
+        for a in range(ly):
+            row = pad + iy[c] + a * k
+            col = pad + ix[c]
+            for b in range(lx):
+                v = (H[row, col + b * k] + clearance) - (za[a, b] + t * (zb[a, b] - za[a, b]))
+                w = worst[a, b]
+                worst[a, b] = v if (v > w or v != v) else w
+    return worst <= 0.0
 
 
 def _rect_corners(center: np.ndarray, theta: float, half_len, half_w: float,
