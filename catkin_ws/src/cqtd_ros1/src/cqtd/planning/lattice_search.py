@@ -1,12 +1,17 @@
-"""The inner loop of ``astar``: weighted A* over the flat lattice states, compiled by numba.
+"""The inner loops of ``astar``, compiled by numba: weighted A* over the flat lattice states
+(``lattice_astar``) and the heuristic's goal distances (``goal_distances``).
 
 ``AStarPlanner`` (``planning.astar``) builds the lattice, the move table, the start vertices
 and the heuristic's parts; ``lattice_astar`` runs the search over them and returns the chain
-of (state, move) to the goal. The search is the one the planner ran in plain Python before
-(a binary heap of (f, g, state, previous state, move) entries ordered as Python orders those
-tuples, lazy deletion of closed states, the clock read every ``CLOCK_EVERY`` expansions), so
-it expands the same states in the same order and returns the same chain: the heap's order
-is total on distinct entries, which fixes the pop sequence whatever the heap's layout.
+of (state, move) to the goal. It expands the states the plain-Python search of revision
+977404d expanded, in the same order, and returns the same chain. That search pushed
+(f, g, state, previous state, move) tuples onto ``heapq`` and skipped closed states when
+popped; a state's newest entry has the least g (it is pushed only when g drops) and so, with
+f = g + h(state), is popped before its older ones, which are then skipped. So its expansions
+are: repeatedly, the open state whose newest (f, g, state) is least. This search keeps only
+that entry per open state (a binary heap with decrease-key, ordered by (f, g, state): Python's
+tuple order, where the state already decides), records the newest entry's parent when it is
+pushed, and reads the clock every ``CLOCK_EVERY`` expansions as before.
 
 State s = ((b * 2 + m) * ny + jy) * nx + jx (yaw bin b, formation m, lattice cell jy, jx).
 """
@@ -76,67 +81,72 @@ class LatticeProblem:
 
 
 @numba.njit(cache=True, nogil=True)
-def _less(f1, g1, s1, p1, k1, f2, g2, s2, p2, k2):
-    """(f1, g1, s1, p1, k1) < (f2, g2, s2, p2, k2) as Python compares tuples."""
+def _less(f1, g1, s1, f2, g2, s2):
+    """(f1, g1, s1) < (f2, g2, s2) as Python compares tuples."""
     if f1 != f2:
         return f1 < f2
     if g1 != g2:
         return g1 < g2
-    if s1 != s2:
-        return s1 < s2
-    if p1 != p2:
-        return p1 < p2
-    return k1 < k2
+    return s1 < s2
 
 
 @numba.njit(cache=True, nogil=True)
-def _push(h, n, f, g, s, p, k):
-    """Push (f, g, s, p, k) onto the heap ``h`` of n rows (room checked by the caller);
-    returns n + 1. A row is float64 (f, g, state, previous state, move): one cache line per
-    entry; the integers (< 2^53) are exact."""
-    i = n
+def _sift_up(hf, hg, hs, pos, i, f, g, s):
+    """Place entry (f, g, s) at slot i or above (its key dropped or it is new)."""
     while i > 0:
         up = (i - 1) >> 1
-        if not _less(f, g, s, p, k, h[up, 0], h[up, 1], h[up, 2], h[up, 3], h[up, 4]):
+        if not _less(f, g, s, hf[up], hg[up], hs[up]):
             break
-        for c in range(5):
-            h[i, c] = h[up, c]
+        hf[i] = hf[up]
+        hg[i] = hg[up]
+        hs[i] = hs[up]
+        pos[hs[i]] = i
         i = up
-    h[i, 0] = f
-    h[i, 1] = g
-    h[i, 2] = s
-    h[i, 3] = p
-    h[i, 4] = k
+    hf[i] = f
+    hg[i] = g
+    hs[i] = s
+    pos[s] = i
+
+
+@numba.njit(cache=True, nogil=True)
+def _push(hf, hg, hs, pos, n, f, g, s):
+    """Insert state s (not in the heap of n entries; room checked by the caller), or lower
+    its key when it is in; returns the new size."""
+    i = pos[s]
+    if i >= 0:
+        _sift_up(hf, hg, hs, pos, i, f, g, s)
+        return n
+    _sift_up(hf, hg, hs, pos, n, f, g, s)
     return n + 1
 
 
 @numba.njit(cache=True, nogil=True)
-def _pop(h, n):
-    """Remove the root of the heap ``h`` of n > 0 rows (the caller has read it); returns
-    n - 1."""
+def _pop(hf, hg, hs, pos, n):
+    """Remove the root of the heap of n > 0 entries (the caller has read it); returns n - 1."""
+    pos[hs[0]] = -1
     n -= 1
     if n == 0:
         return 0
-    f, g, s, p, k = h[n, 0], h[n, 1], h[n, 2], h[n, 3], h[n, 4]
+    f, g, s = hf[n], hg[n], hs[n]
     i = 0
     while True:
         c = 2 * i + 1
         if c >= n:
             break
         r = c + 1
-        if r < n and _less(h[r, 0], h[r, 1], h[r, 2], h[r, 3], h[r, 4],
-                           h[c, 0], h[c, 1], h[c, 2], h[c, 3], h[c, 4]):
+        if r < n and _less(hf[r], hg[r], hs[r], hf[c], hg[c], hs[c]):
             c = r
-        if not _less(h[c, 0], h[c, 1], h[c, 2], h[c, 3], h[c, 4], f, g, s, p, k):
+        if not _less(hf[c], hg[c], hs[c], f, g, s):
             break
-        for j in range(5):
-            h[i, j] = h[c, j]
+        hf[i] = hf[c]
+        hg[i] = hg[c]
+        hs[i] = hs[c]
+        pos[hs[i]] = i
         i = c
-    h[i, 0] = f
-    h[i, 1] = g
-    h[i, 2] = s
-    h[i, 3] = p
-    h[i, 4] = k
+    hf[i] = f
+    hg[i] = g
+    hs[i] = s
+    pos[s] = i
     return n
 
 
@@ -151,7 +161,7 @@ def _heuristic(dist, heading_cost, vmax, lw, w, has_yaw, b, jy, jx):
 
 @numba.njit(cache=True, nogil=True)
 def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_bin, vmax, lw,
-            w, has_yaw, ny, nx, blocked, g, closed, parent, parent_move, heap, ctr, pend_g,
+            w, has_yaw, ny, nx, blocked, g, closed, parent, parent_move, hf, hg, hs, pos, ctr,
             stride):
     """Run the search until it finds the goal, exhausts the heap, needs heap room, or
     reaches an expansion count that is a multiple of ``stride`` (the caller reads its clock).
@@ -159,43 +169,34 @@ def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_b
     expansion are still to do when the kernel returns for room or for the clock."""
     B = costs.shape[0]
     n_moves = moves.shape[0]
-    cap = heap.shape[0]
+    cap = hf.shape[0]
     n = ctr[_SIZE]
     exp = ctr[_EXPANSIONS]
     n_blocked = blocked.shape[0]
     while True:
         if ctr[_PENDING] >= 0:
             s = ctr[_PENDING]
-            gs = pend_g[0]
             ctr[_PENDING] = -1
         else:
             if n == 0:
                 ctr[_SIZE] = n
                 ctr[_EXPANSIONS] = exp
                 return _EXHAUSTED
-            gs = heap[0, 1]
-            s = np.int64(heap[0, 2])
-            frm = np.int64(heap[0, 3])
-            via = np.int64(heap[0, 4])
-            n = _pop(heap, n)
-            if closed[s]:
-                continue
+            s = hs[0]
+            n = _pop(hf, hg, hs, pos, n)
             closed[s] = 1
-            parent[s] = frm           # -1 for a start entry: the chain ends there
-            parent_move[s] = via
             exp += 1
             if exp % stride == 0:
                 ctr[_PENDING] = s
-                pend_g[0] = gs
                 ctr[_SIZE] = n
                 ctr[_EXPANSIONS] = exp
                 return _CLOCK
         if n + _HEADROOM > cap:
             ctr[_PENDING] = s
-            pend_g[0] = gs
             ctr[_SIZE] = n
             ctr[_EXPANSIONS] = exp
             return _ROOM
+        gs = g[s]
         rest = s % (ny * nx)
         bm = s // (ny * nx)
         jy = rest // nx
@@ -234,21 +235,31 @@ def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_b
             gn = gs + costs[b, m, k]
             if gn < g[ns] and dist[njy, njx] < math.inf:
                 g[ns] = gn
-                n = _push(heap, n,
+                parent[ns] = s
+                parent_move[ns] = k
+                n = _push(hf, hg, hs, pos, n,
                           gn + _heuristic(dist, heading_cost, vmax, lw, w, has_yaw, nb, njy,
                                           njx),
-                          gn, ns, s, k)
+                          gn, ns)
 
 
 class SearchWorkspace:
     """The per-state arrays of the search, kept between searches over lattices of the same
     size (allocating and faulting in ~30 MB per search cost more than the search itself on
-    easy tasks). Only ``g`` and ``closed`` are reset: a closed state's parent is written when
-    it closes, and only closed states' parents are read."""
+    easy tasks). ``g`` and ``closed`` are reset per search; ``pos`` (heap slot, -1 when out)
+    is left all -1 by each search; a parent is written with each lower g, so only states
+    reached in this search have theirs read."""
 
     def __init__(self):
         self.n_states = -1
-        self.heap = np.empty((1 << 14, 5))
+        self.heap = self._heap(1 << 14)
+
+    @staticmethod
+    def _heap(cap: int):
+        return np.empty(cap), np.empty(cap), np.empty(cap, np.int64)
+
+    def grow(self) -> None:
+        self.heap = tuple(np.concatenate([a, np.empty_like(a)]) for a in self.heap)
 
     def reset(self, n_states: int) -> None:
         if n_states != self.n_states:
@@ -257,6 +268,7 @@ class SearchWorkspace:
             self.closed = np.zeros(n_states, np.uint8)
             self.parent = np.empty(n_states, np.int64)
             self.parent_move = np.empty(n_states, np.int64)
+            self.pos = np.full(n_states, -1, np.int64)
         else:
             self.g.fill(np.inf)
             self.closed.fill(0)
@@ -290,34 +302,38 @@ def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
     n_moves = p.moves.shape[0]
     ws = workspace or SearchWorkspace()
     ws.reset(n_states)
-    g, closed, parent, parent_move = ws.g, ws.closed, ws.parent, ws.parent_move
+    g, closed, parent, parent_move, pos = ws.g, ws.closed, ws.parent, ws.parent_move, ws.pos
     blocked_keys = np.array(sorted(s * n_moves + k for s, k in blocked), dtype=np.int64)
-    heap = ws.heap
     n = 0
-    for s, c in starts:
-        rest = s % (ny * nx)
-        b = (s // (ny * nx)) // 2
-        g[s] = c
-        f = c + _heuristic(p.dist, p.heading_cost, p.vmax, p.length_weight, p.weight,
-                           p.has_yaw, b, rest // nx, rest % nx)
-        if n + _HEADROOM >= len(heap):
-            heap = ws.heap = np.concatenate([heap, np.empty_like(heap)])
-        n = _push(heap, n, f, c, s, -1, -1)
-    ctr = np.array([n, expansions, -1, -1], dtype=np.int64)
-    pend_g = np.zeros(1)
-    while True:
-        code = _search(p.valid, p.turnable, p.costs, p.moves, p.dist, p.heading_cost,
-                       p.goal_cell, p.goal_bin, float(p.vmax), float(p.length_weight),
-                       float(p.weight), bool(p.has_yaw), ny, nx, blocked_keys, g, closed,
-                       parent, parent_move, heap, ctr, pend_g, stride)
-        if code == _FOUND:
-            break
-        if code == _EXHAUSTED:
-            raise SearchExhausted(int(ctr[_EXPANSIONS]))
-        if code == _ROOM:
-            heap = ws.heap = np.concatenate([heap, np.empty_like(heap)])
-        elif clock() > deadline:
-            raise SearchTimeout(int(ctr[_EXPANSIONS]))
+    ctr = np.array([0, expansions, -1, -1], dtype=np.int64)
+    try:
+        for s, c in starts:
+            rest = s % (ny * nx)
+            b = (s // (ny * nx)) // 2
+            g[s] = c
+            parent[s] = -1
+            parent_move[s] = -1
+            f = c + _heuristic(p.dist, p.heading_cost, p.vmax, p.length_weight, p.weight,
+                               p.has_yaw, b, rest // nx, rest % nx)
+            if n + _HEADROOM >= len(ws.heap[0]):
+                ws.grow()
+            n = _push(*ws.heap, pos, n, f, c, s)
+            ctr[_SIZE] = n
+        while True:
+            code = _search(p.valid, p.turnable, p.costs, p.moves, p.dist, p.heading_cost,
+                           p.goal_cell, p.goal_bin, float(p.vmax), float(p.length_weight),
+                           float(p.weight), bool(p.has_yaw), ny, nx, blocked_keys, g, closed,
+                           parent, parent_move, *ws.heap, pos, ctr, stride)
+            if code == _FOUND:
+                break
+            if code == _EXHAUSTED:
+                raise SearchExhausted(int(ctr[_EXPANSIONS]))
+            if code == _ROOM:
+                ws.grow()
+            elif clock() > deadline:
+                raise SearchTimeout(int(ctr[_EXPANSIONS]))
+    finally:
+        pos[ws.heap[2][:int(ctr[_SIZE])]] = -1     # leave pos all -1 for the next search
     chain = [(int(ctr[_GOAL]), -1)]
     while parent[chain[-1][0]] >= 0:
         s = chain[-1][0]
