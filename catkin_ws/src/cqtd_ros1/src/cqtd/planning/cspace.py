@@ -193,19 +193,38 @@ def _payload_ok(grid, geom: TeamGeometry, a_off: np.ndarray, psi: float, za: np.
 
 
 @numba.njit(cache=True, nogil=True)
+def _max_dev(hr, zr, wr, br):
+    """wr = max(wr, |hr - zr|), br |= NaN, over one lattice row."""
+    for b in range(wr.shape[0]):
+        d = abs(hr[b] - zr[b])
+        wr[b] = max(d, wr[b])
+        br[b] = br[b] | (d != d)
+
+
+@numba.njit(cache=True, nogil=True)
+def _max_excess(hr, t, clearance, z0, z1, wr, br):
+    """wr = max(wr, hr + clearance - (z0 + t (z1 - z0))), br |= NaN, over one lattice row."""
+    for b in range(wr.shape[0]):
+        v = (hr[b] + clearance) - (z0[b] + t * (z1[b] - z0[b]))
+        wr[b] = max(v, wr[b])
+        br[b] = br[b] | (v != v)
+
+
+@numba.njit(cache=True, nogil=True)
 def _step_ok_kernel(H, pad, k, ix, iy, z_r, step):
-    """max over the stencil of |H - z_r| <= step, NaN-propagating as np.maximum (float32)."""
+    """max over the stencil of |H - z_r| <= step, in float32; a NaN anywhere fails (as the
+    NaN-propagating np.maximum made it). Row by row over slices, so the loops vectorise."""
     ly, lx = z_r.shape
     worst = np.zeros((ly, lx), np.float32)
+    bad = np.zeros((ly, lx), np.bool_)
     for c in range(ix.shape[0]):
         for a in range(ly):
-            row = pad + iy[c] + a * k
-            col = pad + ix[c]
-            for b in range(lx):
-                d = abs(H[row, col + b * k] - z_r[a, b])
-                w = worst[a, b]
-                worst[a, b] = d if (d > w or d != d) else w
-    return worst <= step
+            row, col = pad + iy[c] + a * k, pad + ix[c]
+            if k == 1:
+                _max_dev(H[row, col:col + lx], z_r[a], worst[a], bad[a])
+            else:
+                _max_dev(H[row, col:col + (lx - 1) * k + 1:k], z_r[a], worst[a], bad[a])
+    return ~bad & (worst <= step)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -213,16 +232,17 @@ def _payload_ok_kernel(H, pad, k, ix, iy, t32, clearance, za, zb):
     """max over the stencil of H + clearance - (za + t (zb - za)) <= 0 (float32, as above)."""
     ly, lx = za.shape
     worst = np.full((ly, lx), -np.inf, np.float32)
+    bad = np.zeros((ly, lx), np.bool_)
     for c in range(ix.shape[0]):
-        t = t32[c]
         for a in range(ly):
-            row = pad + iy[c] + a * k
-            col = pad + ix[c]
-            for b in range(lx):
-                v = (H[row, col + b * k] + clearance) - (za[a, b] + t * (zb[a, b] - za[a, b]))
-                w = worst[a, b]
-                worst[a, b] = v if (v > w or v != v) else w
-    return worst <= 0.0
+            row, col = pad + iy[c] + a * k, pad + ix[c]
+            if k == 1:
+                _max_excess(H[row, col:col + lx], t32[c], clearance, za[a], zb[a], worst[a],
+                            bad[a])
+            else:
+                _max_excess(H[row, col:col + (lx - 1) * k + 1:k], t32[c], clearance, za[a],
+                            zb[a], worst[a], bad[a])
+    return ~bad & (worst <= 0.0)
 
 
 def _rect_corners(center: np.ndarray, theta: float, half_len, half_w: float,
