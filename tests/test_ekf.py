@@ -460,3 +460,26 @@ def test_config_rejects_axes_a_sensor_cannot_measure():
                 {"initial_pose": {"source": "gps"}}):
         with pytest.raises(ValidationError):
             EkfConfig.model_validate(bad)
+
+
+def test_the_gyro_bias_is_learnt_at_rest_and_removed():
+    rng = np.random.default_rng(9)
+    bias = 0.004
+
+    def run(cfg):
+        f = PoseFilter(cfg)
+        f.update_odom(0.0, (0.0, 0.0, 0.0), ZERO3, pose=(0.0, 0.0, 0.0))
+        for k in range(1, 2001):                    # 2 s standing, then 18 s straight at 0.4 m/s
+            t = k / 100.0
+            v = 0.0 if t < 2.0 else 0.4
+            f.update_imu(t, bias + rng.normal(0, 0.005), 2.5e-5)
+            if k % 2 == 0:
+                f.update_odom(t, (v, 0.0, 0.0), np.diag([1e-4, 1e-4, 1e-2]))
+        return f
+    learnt = run(EkfConfig())
+    assert learnt.gyro_bias == pytest.approx(bias, abs=0.001) and learnt.gyro_bias_samples >= 150
+    assert abs(learnt.estimate(20.0)[0][State.YAW]) < 0.01
+    cfg = EkfConfig.model_validate({"imu": {"bias_at_rest": False}})
+    raw = run(cfg)
+    assert raw.gyro_bias == 0.0
+    assert abs(raw.estimate(20.0)[0][State.YAW]) > 0.03      # ~ the bias integrated over 18 s

@@ -114,6 +114,21 @@ filter:
     # Subtract gravity (9.80665 m/s^2, through the IMU's orientation when it has one, else for a
     # level base) from the acceleration before fusing ax. bool, default true.
     remove_gravity: true
+    # Learn the gyro's yaw-rate bias while the leg odometry says the robot stands (its true yaw
+    # rate is 0 then) and subtract it from every yaw rate (after 20 samples at rest). Without an
+    # absolute pose this is what holds the heading: 0.002 rad/s uncorrected is 1.4 deg and
+    # ~1 % of the distance after 12 s. bool, default true.
+    bias_at_rest: true
+    # At rest: odometry |vx|, |vy| below rest_speed (m/s, default 0.02, range (0, 1]) and |yaw
+    # rate| below rest_yaw_rate (rad/s, default 0.02, range (0, 1]); gyro samples further than
+    # rest_yaw_rate from the bias are not used.
+    rest_speed: 0.02
+    rest_yaw_rate: 0.02
+    # The bias is the running mean of the samples at rest, forgetting over this time.
+    # s, default 5.0, range (0, 600].
+    bias_time_constant: 5.0
+    # The learnt bias is clipped to +- this. rad/s, default 0.05, range (0, 1].
+    max_bias: 0.05
   # Absolute pose (pose, geometry_msgs/PoseWithCovarianceStamped in map_frame; optional):
   # x, y, yaw with the pose covariance (rows/cols 0, 1, 5).
   pose:

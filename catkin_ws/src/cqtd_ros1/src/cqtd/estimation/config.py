@@ -164,6 +164,20 @@ class ImuSensor(SensorConfig):
         default=True,
         description="subtract gravity from the acceleration (through the IMU's orientation "
                     "when it has one, else for a level base) before fusing ax")
+    bias_at_rest: bool = Field(
+        default=True,
+        description="learn the gyro's yaw-rate bias while the odometry says the robot stands "
+                    "(its true yaw rate is 0 then) and subtract it from every yaw rate")
+    rest_speed: float = Field(default=0.02, gt=0.0, le=1.0,
+                              description="m/s: odometry |v_x|, |v_y| below this is at rest")
+    rest_yaw_rate: float = Field(default=0.02, gt=0.0, le=1.0,
+                                 description="rad/s: odometry |omega| below this is at rest")
+    bias_time_constant: float = Field(
+        default=5.0, gt=0.0, le=600.0,
+        description="s: the bias is a running mean of the yaw rates at rest, forgetting over "
+                    "this time")
+    max_bias: float = Field(default=0.05, gt=0.0, le=1.0,
+                            description="rad/s: the learnt bias is clipped to +- this")
 
 
 class PoseSensor(SensorConfig):

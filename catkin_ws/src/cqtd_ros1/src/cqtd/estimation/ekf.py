@@ -27,6 +27,16 @@ sensor offers the axes it measures and fuses those listed in its config's ``fuse
 
 Readings in another frame are brought into base by ``cqtd.estimation.frames`` first.
 
+Gyro bias (``imu.bias_at_rest``): while the leg odometry says the robot stands (|v| below
+``rest_speed``, |omega| below ``rest_yaw_rate``), the IMU's yaw rates are samples of the gyro's
+bias (the true rate is 0). A sample (within ``rest_yaw_rate`` of the bias) waits until an
+odometry message at rest stamped at or after it confirms it; a moving one drops the waiting
+samples (the first samples of a turn, before the odometry tells it, never count). The bias b is
+the running mean of the confirmed samples (b += (w - b) max(1/n, dt/tau), tau =
+``bias_time_constant``, |b| <= ``max_bias``); once ``MIN_BIAS_SAMPLES`` are in, every fused yaw
+rate is w - b. A standing start then removes a constant bias; with no absolute pose it is what
+keeps the heading within a degree or two over minutes.
+
 A measurement covariance gets the sensor's per-axis ``variance_override`` (replacing the
 message's variance and its correlations) and then ``variance_floor`` (raised where the diagonal
 is smaller). Gating (``gating``): ``axis`` compares each fused axis' squared Mahalanobis distance
@@ -67,6 +77,10 @@ class State(IntEnum):
 
 
 DIM = len(State)
+#: s: a gyro sample waits this long at most for an odometry at rest to confirm it.
+REST_MAX_AGE = 0.2
+#: Confirmed samples at rest before the learnt gyro bias is subtracted.
+MIN_BIAS_SAMPLES = 20
 #: The state index of each axis name (config/``AXES``).
 AXIS_STATE: Dict[str, State] = dict(zip(AXES, State))
 ANGLE_AXES = ("yaw",)
@@ -212,6 +226,10 @@ class PoseFilter:
         self._base: Optional[Tuple[float, np.ndarray, np.ndarray]] = None
         self._history: List[_Entry] = []
         self._absolute = False      # an absolute pose initialised, anchored or was fused
+        self._pending: List[Tuple[float, float]] = []   # gyro samples waiting for odometry
+        self._bias = 0.0            # rad/s, the gyro's learnt yaw-rate bias
+        self._bias_samples = 0
+        self._bias_stamp: Optional[float] = None
 
     # --- state -------------------------------------------------------------------------------
     @property
@@ -229,6 +247,15 @@ class PoseFilter:
         if self._history:
             return self._history[-1].meas.stamp
         return self._base[0] if self._base is not None else None
+
+    @property
+    def gyro_bias(self) -> float:
+        """The gyro yaw-rate bias subtracted (rad/s; 0 until the robot stood, or when off)."""
+        return self._bias if self._bias_samples >= MIN_BIAS_SAMPLES else 0.0
+
+    @property
+    def gyro_bias_samples(self) -> int:
+        return self._bias_samples
 
     def fuses(self, sensor: Sensor) -> Tuple[str, ...]:
         """The axes ``sensor`` fuses (config order: state order)."""
@@ -274,6 +301,7 @@ class PoseFilter:
         its [3, 3] covariance (zeros allowed: the floor applies). ``pose``: the odometry's raw
         pose (x m, y m, yaw rad in its odom frame); the first one starts the filter when
         ``initial_pose.source`` is ``odometry``."""
+        self._confirm_rest(stamp, twist)
         start = None
         if self._base is None:
             ip = self.cfg.initial_pose
@@ -291,6 +319,7 @@ class PoseFilter:
         ((rad/s)^2); the heading ``yaw`` (rad) with ``yaw_var`` and the forward acceleration
         ``ax`` (m/s^2, gravity removed) with ``ax_var`` when the message has them. Each is fused
         when listed in ``imu.fuse``."""
+        yaw_rate = self._debias(stamp, yaw_rate)
         axes, z, var = ["yaw_rate"], [yaw_rate], [yaw_rate_var]
         if yaw is not None:
             axes.insert(0, "yaw")
@@ -301,6 +330,42 @@ class PoseFilter:
             z.append(ax)
             var.append(ax_var)
         return self._submit(Sensor.IMU, stamp, tuple(axes), z, np.diag(var), now, None)
+
+    def _confirm_rest(self, stamp: float, twist: Sequence[float]) -> None:
+        """An odometry message: at rest, it confirms the waiting gyro samples up to its stamp;
+        moving, it drops them (see the module docstring)."""
+        c = self.cfg.imu
+        tw = np.asarray(twist, dtype=np.float64).reshape(-1)
+        if not (c.bias_at_rest and tw.shape == (3,) and np.isfinite(tw).all()
+                and math.isfinite(stamp)):
+            return
+        if not (abs(tw[0]) < c.rest_speed and abs(tw[1]) < c.rest_speed
+                and abs(tw[2]) < c.rest_yaw_rate):
+            self._pending = []
+            return
+        keep = []
+        for t, w in sorted(self._pending):
+            if t > stamp:
+                keep.append((t, w))
+            elif stamp - t <= REST_MAX_AGE:
+                dt = 0.0 if self._bias_stamp is None else max(0.0, t - self._bias_stamp)
+                self._bias_samples += 1
+                gain = min(1.0, max(1.0 / self._bias_samples, dt / c.bias_time_constant))
+                self._bias = float(np.clip(self._bias + (w - self._bias) * gain,
+                                           -c.max_bias, c.max_bias))
+                self._bias_stamp = t
+        self._pending = keep
+
+    def _debias(self, stamp: float, yaw_rate: float) -> float:
+        """The yaw rate with the learnt bias removed; keeps it as a bias sample candidate."""
+        c = self.cfg.imu
+        if not c.bias_at_rest or not (math.isfinite(yaw_rate) and math.isfinite(stamp)):
+            return yaw_rate
+        if abs(yaw_rate - self._bias) < c.rest_yaw_rate:
+            self._pending.append((float(stamp), float(yaw_rate)))
+            if len(self._pending) > 200:          # no odometry for a while: keep the newest
+                del self._pending[:-200]
+        return yaw_rate - self.gyro_bias
 
     def update_pose(self, stamp: float, x: float, y: float, yaw: float, cov: np.ndarray,
                     now: Optional[float] = None) -> Outcome:
