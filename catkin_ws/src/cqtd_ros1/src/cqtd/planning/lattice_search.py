@@ -160,13 +160,14 @@ def _heuristic(dist, heading_cost, vmax, lw, w, has_yaw, b, jy, jx):
 
 
 @numba.njit(cache=True, nogil=True)
-def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_bin, vmax, lw,
-            w, has_yaw, ny, nx, blocked, g, closed, parent, parent_move, hf, hg, hs, pos, ctr,
+def _search(turnable, costs, moves, dist, heading_cost, goal_cell, goal_bin, vmax, lw,
+            w, has_yaw, ny, nx, blocked, g, avail, parent, parent_move, hf, hg, hs, pos, ctr,
             stride):
     """Run the search until it finds the goal, exhausts the heap, needs heap room, or
     reaches an expansion count that is a multiple of ``stride`` (the caller reads its clock).
     State lives in the arrays; ``ctr[_PENDING]`` holds a popped state whose goal test and
-    expansion are still to do when the kernel returns for room or for the clock."""
+    expansion are still to do when the kernel returns for room or for the clock. ``avail``
+    [state] is 1 where the state is valid and not closed (one read per move)."""
     B = costs.shape[0]
     n_moves = moves.shape[0]
     cap = hf.shape[0]
@@ -184,7 +185,7 @@ def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_b
                 return _EXHAUSTED
             s = hs[0]
             n = _pop(hf, hg, hs, pos, n)
-            closed[s] = 1
+            avail[s] = 0
             exp += 1
             if exp % stride == 0:
                 ctr[_PENDING] = s
@@ -225,7 +226,7 @@ def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_b
                 if not turnable[(b * ny + jy) * nx + jx]:
                     continue
             ns = ((nb * 2 + nm) * ny + njy) * nx + njx
-            if not valid[ns] or closed[ns]:
+            if not avail[ns]:
                 continue
             if n_blocked > 0:
                 key = s * n_moves + k
@@ -246,7 +247,7 @@ def _search(valid, turnable, costs, moves, dist, heading_cost, goal_cell, goal_b
 class SearchWorkspace:
     """The per-state arrays of the search, kept between searches over lattices of the same
     size (allocating and faulting in ~30 MB per search cost more than the search itself on
-    easy tasks). ``g`` and ``closed`` are reset per search; ``pos`` (heap slot, -1 when out)
+    easy tasks). ``g`` and ``avail`` are reset per search; ``pos`` (heap slot, -1 when out)
     is left all -1 by each search; a parent is written with each lower g, so only states
     reached in this search have theirs read."""
 
@@ -261,17 +262,21 @@ class SearchWorkspace:
     def grow(self) -> None:
         self.heap = tuple(np.concatenate([a, np.empty_like(a)]) for a in self.heap)
 
-    def reset(self, n_states: int) -> None:
+    def reset(self, valid: np.ndarray) -> None:
+        """Ready for a search over a lattice whose flat validity is ``valid`` (bool)."""
+        n_states = valid.shape[0]
+        if n_states >= 1 << 31:
+            raise ValueError("lattice of %d states: more than int32 indices hold" % n_states)
         if n_states != self.n_states:
             self.n_states = n_states
             self.g = np.full(n_states, np.inf)
-            self.closed = np.zeros(n_states, np.uint8)
-            self.parent = np.empty(n_states, np.int64)
-            self.parent_move = np.empty(n_states, np.int64)
-            self.pos = np.full(n_states, -1, np.int64)
+            self.avail = np.zeros(n_states, np.uint8)
+            self.parent = np.empty(n_states, np.int32)
+            self.parent_move = np.empty(n_states, np.int8)
+            self.pos = np.full(n_states, -1, np.int32)
         else:
             self.g.fill(np.inf)
-            self.closed.fill(0)
+        np.copyto(self.avail, valid.view(np.uint8))
 
 
 def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
@@ -298,11 +303,10 @@ def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
     """
     p = problem
     ny, nx = p.dist.shape
-    n_states = p.valid.shape[0]
     n_moves = p.moves.shape[0]
     ws = workspace or SearchWorkspace()
-    ws.reset(n_states)
-    g, closed, parent, parent_move, pos = ws.g, ws.closed, ws.parent, ws.parent_move, ws.pos
+    ws.reset(p.valid)
+    g, avail, parent, parent_move, pos = ws.g, ws.avail, ws.parent, ws.parent_move, ws.pos
     blocked_keys = np.array(sorted(s * n_moves + k for s, k in blocked), dtype=np.int64)
     n = 0
     ctr = np.array([0, expansions, -1, -1], dtype=np.int64)
@@ -320,9 +324,9 @@ def lattice_astar(problem: LatticeProblem, starts: Iterable[Tuple[int, float]],
             n = _push(*ws.heap, pos, n, f, c, s)
             ctr[_SIZE] = n
         while True:
-            code = _search(p.valid, p.turnable, p.costs, p.moves, p.dist, p.heading_cost,
+            code = _search(p.turnable, p.costs, p.moves, p.dist, p.heading_cost,
                            p.goal_cell, p.goal_bin, float(p.vmax), float(p.length_weight),
-                           float(p.weight), bool(p.has_yaw), ny, nx, blocked_keys, g, closed,
+                           float(p.weight), bool(p.has_yaw), ny, nx, blocked_keys, g, avail,
                            parent, parent_move, *ws.heap, pos, ctr, stride)
             if code == _FOUND:
                 break
