@@ -3,21 +3,27 @@
 A case runs ``cqtd.sim.go1.SimGo1`` (the mock's model, deterministic from its seed) on a command
 profile and writes what mock_champ_node would publish -- ``<ns>/odom/raw``, ``<ns>/imu/data`` (in
 the IMU's mounted frame, with ``/tf_static`` latched as robot_state_publisher would give it) and
-``<ns>/ground_truth`` -- stamped and timed from ``T0``. No absolute pose is written: the field case.
-Deterministic from the case's ``sim.seed``.
+``<ns>/ground_truth`` -- stamped and timed from ``T0``, and, if the case asks, ``<ns>/pose`` (the
+mock's absolute pose at 10 Hz). Faults (``BagCase.faults``, all off by default) are written into
+the bag: ``odom_gap`` [start, end) s without odometry; ``imu_spikes`` (every s, rad/s) one IMU
+sample per period with that yaw rate added; ``pose_outliers`` (s, ...) poses 3 m off;
+``pose_jump`` (s, m) the pose source shifted by that much in x from then on; ``imu_delay`` s the
+IMU arrives late (bag time = stamp + delay); ``odom_swap_every`` n: every n-th odometry message
+arrives after the next one. Deterministic from the case's ``sim.seed``.
 """
 
 import math
 from dataclasses import dataclass, field
 from typing import Dict, List, Sequence, Tuple
 
-from geometry_msgs.msg import TransformStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu
 from tf2_msgs.msg import TFMessage
 
 import rospy
 import rosbag
+from cqtd.estimation.frames import rotation_from_quaternion
 from cqtd.sim.go1 import SimConfig, SimGo1, imu_reading, quaternion_from_rpy
 from cqtd_ros1.conversions import quaternion_from_yaw
 
@@ -36,6 +42,8 @@ class BagCase:
     imu_frame: str = ""
     imu_rpy: Tuple[float, float, float] = (0.0, 0.0, 0.0)
     commands: Sequence[Tuple[float, Tuple[float, float, float]]] = field(default_factory=tuple)
+    pose: bool = False
+    faults: Dict[str, object] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -63,6 +71,7 @@ def write_bag(path: str, case: BagCase, ns: str = "go1_a") -> BagTruth:
     base, odom = ns + "/base_footprint", ns + "/odom"
     imu_frame = case.imu_frame or base
     mount = quaternion_from_rpy(*case.imu_rpy)
+    r_sb = rotation_from_quaternion(mount).T      # base -> IMU axes
     odom_cov = [float(v) for v in sim.odom_twist_covariance()]
     orient_cov, rate_cov = ([float(v) for v in c] for c in sim.imu_covariances())
     steps: List[Tuple[float, Tuple[float, float, float]]] = []
@@ -71,7 +80,18 @@ def write_bag(path: str, case: BagCase, ns: str = "go1_a") -> BagTruth:
         n = int(round(duration * RATE))
         steps.extend((t + k / RATE, cmd) for k in range(n))
         t += n / RATE
+    f = case.faults
+    odom_gap = f.get("odom_gap", (math.inf, math.inf))
+    spikes = f.get("imu_spikes")
+    outliers = [float(t) for t in f.get("pose_outliers", ())]
+    jump = f.get("pose_jump", (math.inf, 0.0))
+    imu_delay = float(f.get("imu_delay", 0.0))
+    swap_every = int(f.get("odom_swap_every", 0))
+    pose_cov = [float(v) for v in sim.pose_covariance()]
     dist, last = 0.0, None
+    held = None                  # an odometry message held back to arrive after the next
+    n_odom = 0
+    next_spike = spikes[0] if spikes else math.inf
     with rosbag.Bag(path, "w") as bag:
         stamp0 = rospy.Time.from_sec(T0)
         if case.imu_frame:
@@ -88,20 +108,45 @@ def write_bag(path: str, case: BagCase, ns: str = "go1_a") -> BagTruth:
         for ts, cmd in steps:
             s = sim.step(ts, cmd)
             stamp = rospy.Time.from_sec(T0 + ts)
-            bag.write("/%s/odom/raw" % ns, _odometry(stamp, odom, base, s.odom_pose, s.odom_twist,
-                                                    odom_cov), stamp)
+            if not odom_gap[0] <= ts < odom_gap[1]:
+                msg = _odometry(stamp, odom, base, s.odom_pose, s.odom_twist, odom_cov)
+                n_odom += 1
+                if swap_every and n_odom % swap_every == 0:
+                    held = msg
+                else:
+                    bag.write("/%s/odom/raw" % ns, msg, stamp)
+                    if held is not None:
+                        bag.write("/%s/odom/raw" % ns, held, stamp)
+                        held = None
             r = imu_reading(s, mount)
+            w = r.angular_velocity
+            if ts >= next_spike:              # a spike about the base's z axis, in IMU axes
+                w = tuple(a + float(spikes[1]) * b for a, b in zip(w, r_sb[:, 2]))
+                next_spike += float(spikes[0])
             imu = Imu()
             imu.header.stamp, imu.header.frame_id = stamp, imu_frame
             imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = \
                 r.orientation
             imu.orientation_covariance = orient_cov
             av, la = imu.angular_velocity, imu.linear_acceleration
-            av.x, av.y, av.z = r.angular_velocity
+            av.x, av.y, av.z = w
             la.x, la.y, la.z = r.linear_acceleration
             imu.angular_velocity_covariance = rate_cov
             imu.linear_acceleration_covariance = rate_cov
-            bag.write("/%s/imu/data" % ns, imu, stamp)
+            bag.write("/%s/imu/data" % ns, imu, rospy.Time.from_sec(T0 + ts + imu_delay))
+            if case.pose and s.pose_measurement is not None:
+                x, y, yaw = s.pose_measurement
+                if ts >= jump[0]:
+                    x += float(jump[1])
+                if outliers and ts >= outliers[0]:
+                    x += 3.0
+                    outliers.pop(0)
+                pm = PoseWithCovarianceStamped()
+                pm.header.stamp, pm.header.frame_id = stamp, "map"
+                pm.pose.pose.position.x, pm.pose.pose.position.y = x, y
+                pm.pose.pose.orientation = quaternion_from_yaw(yaw)
+                pm.pose.covariance = pose_cov
+                bag.write("/%s/pose" % ns, pm, stamp)
             bag.write("/%s/ground_truth" % ns, _odometry(stamp, "map", base, s.pose, s.twist,
                                                         [0.0] * 36), stamp)
             if last is not None:

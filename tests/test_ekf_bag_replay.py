@@ -1,22 +1,23 @@
 """Bag replay into the real pose_ekf_node (issue 19), the way robot_localization's bag tests are
-built: a small bag written by the test (``ekf_bags``: the mock's model, odometry and a mounted
-IMU, no absolute pose), replayed with ``rosbag play --clock`` under ``use_sim_time``; the final
-filtered pose must be within the case's tolerance of the bag's ground truth.
+built: a small bag written by the test (``ekf_bags``: the mock's model -- odometry, a possibly
+mounted IMU, optionally the absolute pose -- with faults written in), replayed with
+``rosbag play --clock`` under ``use_sim_time`` into the node with the shipped config; the final
+filtered pose must be within the case's tolerance of the bag's ground truth, and the node must
+have responded as the case states (its diagnostics' counters and messages).
 
-Cases (expected final pose: the truth's; tolerances below, measured values in the docstrings):
-- ``slip``: a curve with two slip episodes (the leg odometry turns 0.5 rad/s that the robot and
-  the gyro do not); the shipped config (odometry vx, vy, yaw_rate and the gyro, per-axis gates);
-- ``rotated_imu``: the same curve without slip, the IMU rolled onto its side and turned 0.5 rad
-  in its own frame (a latched /tf_static in the bag), the shipped config.
 The odometry's scale is calibrated (``slip`` 0: a scale error is not observable without an
 absolute pose); the gyro keeps the mock's bias (0.002 rad/s) and noise; the robot stands 1 s
-first. Tolerances are the issue's benchmark targets, 1 % of the distance and 3 degrees.
-Measured (7.0 m in 17 s): slip 0.25 %, 0.30 deg; rotated IMU 0.29 %, 0.34 deg; with
-``imu.bias_at_rest`` off both were 1.7 %, 2.2 deg (the gyro bias, integrated).
+first, then walks a 7 m S-curve in 14 s. Tolerances default to the issue's benchmark targets,
+1 % of the distance and 3 degrees. With ``CQTD_EKF_BAG_TABLE=<file>`` the module writes the
+fault -> expected -> measured table there (docs/ekf_bag_replay.md is one such run).
+Measured with ``imu.bias_at_rest`` off: slip and rotated IMU both 1.7 %, 2.2 deg (the gyro bias,
+integrated); with it (the default) see the table.
 """
 
 import os
+import re
 import subprocess
+from typing import Callable, Dict, List, NamedTuple, Tuple
 
 import pytest
 import rosgraph
@@ -33,47 +34,137 @@ NODE = "pose_ekf"
 CURVE = ((1.0, (0.0, 0.0, 0.0)), (8.0, (0.5, 0.0, 0.15)), (6.0, (0.5, 0.0, -0.2)),
          (2.0, (0.0, 0.0, 0.0)))
 QUIET_ODOM = {"slip": 0.0, "seed": 3}
+
+
+class Case(NamedTuple):
+    bag: BagCase
+    fault: str
+    expected: str
+    check: Callable[[Dict[str, str], List[Tuple[int, str]]], None]   # (last values, statuses)
+    position_tolerance: float = 0.01       # fraction of the distance travelled
+    yaw_tolerance: float = 3.0             # deg
+
+
+def _said(statuses, level, text):
+    """Some diagnostics status at ``level`` mentioned ``text``."""
+    return any(lv == level and text in msg for lv, msg in statuses)
+
+
+def _check_slip(d, st):
+    assert int(d["odom gated yaw_rate"]) >= 150 and d["odom gated vx"] == "0"
+    assert _said(st, 1, "odom yaw_rate gated out")
+
+
+def _check_rotated(d, st):
+    assert d["imu frame"] == "go1_a/imu_link" and int(d["imu accepted"]) > 700
+    assert int(d["imu no_transform"]) <= 5          # before the latched /tf_static arrived
+
+
+def _check_dropout(d, st):
+    assert _said(st, 1, "odom was stale: a gap of 1.0 s") or _said(st, 1, "odom stale")
+    assert int(d["odom accepted"]) + int(d["odom partial"]) < 800    # 50 messages missing
+
+
+def _check_spikes(d, st):
+    assert int(d["imu gated yaw_rate"]) >= 6 and int(d["imu gated yaw_rate"]) <= 12
+
+
+def _check_pose(d, st):
+    assert d["absolute pose"] == "True" and int(d["pose accepted"]) > 80
+    assert int(d["pose gated"]) >= 4
+
+
+def _check_late(d, st):
+    assert int(d["imu replayed"]) > 500 and int(d["odom replayed"]) > 50
+    # Only IMU messages stamped before the filter's start (the first odometry) may be late.
+    assert int(d["imu late"]) <= 10 and d["odom late"] == "0"
+
+
 CASES = {
-    "slip": (BagCase("slip", dict(QUIET_ODOM, slip_episodes=[[4.0, 6.0], [11.0, 12.5]],
-                                  slip_episode_speed_loss=0.0, slip_episode_odom_yaw_rate=0.5),
-                     commands=CURVE),
-             # (position tolerance, fraction of the distance; yaw tolerance, deg)
-             (0.01, 3.0)),
-    "rotated_imu": (BagCase("rotated_imu", QUIET_ODOM, imu_frame="go1_a/imu_link",
-                            imu_rpy=(1.5707963, 0.0, 0.5), commands=CURVE),
-                    (0.01, 3.0)),
+    "slip": Case(
+        BagCase("slip", dict(QUIET_ODOM, slip_episodes=[[4.0, 6.0], [11.0, 12.5]],
+                             slip_episode_speed_loss=0.0, slip_episode_odom_yaw_rate=0.5),
+                commands=CURVE),
+        "two slip episodes (3.5 s): the leg odometry turns +0.5 rad/s, the robot and gyro do not",
+        "odometry yaw rate gated through the episodes, its forward speed never; WARN gated out; "
+        "final <= 1 %, 3 deg", _check_slip),
+    "rotated_imu": Case(
+        BagCase("rotated_imu", QUIET_ODOM, imu_frame="go1_a/imu_link",
+                imu_rpy=(1.5707963, 0.0, 0.5), commands=CURVE),
+        "IMU rolled 90 deg and turned 0.5 rad in its own frame (latched /tf_static)",
+        "the IMU fused through its frame; final <= 1 %, 3 deg", _check_rotated),
+    "odom_dropout": Case(
+        BagCase("odom_dropout", QUIET_ODOM, commands=CURVE, faults={"odom_gap": (6.0, 7.0)}),
+        "no odometry for 1 s mid-curve",
+        "keeps publishing on the IMU and the last twist; WARN odom stale; final <= 1 %, 3 deg",
+        _check_dropout),
+    "imu_spikes_bias_jump": Case(
+        BagCase("imu_spikes_bias_jump", dict(QUIET_ODOM, gyro_bias_jumps=[[9.0, 0.005]]),
+                commands=CURVE, faults={"imu_spikes": (2.0, 3.0)}),
+        "a +3 rad/s gyro spike every 2 s; the gyro bias jumps +0.005 rad/s at 9 s, walking",
+        "spikes gated per axis; the jump is not learnt while walking (heading error <= 0.005 "
+        "rad/s x 8 s = 2.3 deg); final <= 2 %, 3 deg", _check_spikes, position_tolerance=0.02),
+    "pose_outliers_jump": Case(
+        BagCase("pose_outliers_jump", QUIET_ODOM, commands=CURVE, pose=True,
+                faults={"pose_outliers": (3.0, 5.0, 7.0, 9.0), "pose_jump": (12.0, 1.0)}),
+        "absolute pose at 10 Hz with 4 outliers 3 m off, then the source jumps 1 m at 12 s",
+        "outliers and the jumped source gated (the estimate stays on the truth); final <= 1 %, "
+        "3 deg", _check_pose),
+    "delayed_out_of_order": Case(
+        BagCase("delayed_out_of_order", QUIET_ODOM, commands=CURVE,
+                faults={"imu_delay": 0.15, "odom_swap_every": 10}),
+        "every IMU message 0.15 s late; every 10th odometry message after the next",
+        "inserted at their stamps and replayed (none dropped as late); final <= 1 %, 3 deg",
+        _check_late),
 }
+ROWS: List[Tuple[str, str, str, str]] = []
 
 
-def _subscribed(ros_master, topics):
+@pytest.fixture(scope="module", autouse=True)
+def table():
+    """Writes the fault -> expected -> measured table to $CQTD_EKF_BAG_TABLE (if set)."""
+    yield
+    path = os.environ.get("CQTD_EKF_BAG_TABLE")
+    if not path or not ROWS:
+        return
+    with open(path, "w") as f:
+        f.write("# pose_ekf_node bag replay: fault -> expected -> measured\n\n"
+                "Written by `CQTD_EKF_BAG_TABLE=%s pytest tests/test_ekf_bag_replay.py` (bags "
+                "written by the test from the mock's model, `rosbag play --clock`, "
+                "`use_sim_time`, the shipped config/ekf.yaml; a 7 m S-curve in 14 s after 1 s "
+                "standing; no absolute pose unless the case has one).\n\n"
+                "| case | fault | expected | measured |\n|---|---|---|---|\n" % path)
+        for row in sorted(ROWS):
+            f.write("| %s |\n" % " | ".join(row))
+
+
+def _subscribed(topics):
     state = rosgraph.Master("/test").getSystemState()
     subs = {t: nodes for t, nodes in state[1]}
     return all(subs.get(t) for t in topics)
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_bag_replay_final_pose(ros_master, tmp_path, case):
-    spec, (pos_tol, yaw_tol) = CASES[case]
+def test_bag_replay(ros_master, tmp_path, case):
+    spec = CASES[case]
     bag = str(tmp_path / ("%s.bag" % case))
-    truth = write_bag(bag, spec)
+    truth = write_bag(bag, spec.bag)
     assert os.path.getsize(bag) < 2e6
-    root = "/t_bag_%s" % case
-    ns = root + "/go1_a"
+    ns = "/t_bag_%s/go1_a" % case
     # The bag's frames are the robot's own ("go1_a/..."), whatever namespace the test runs in.
     set_params_from_yaml(ns, NODE, odom_frame="go1_a/odom", base_frame="go1_a/base_footprint")
     filtered = Recorder(ns + "/odometry/filtered", Odometry)
     diag = Recorder("/diagnostics", DiagnosticArray)
+    topics = ["odom/raw", "imu/data"] + (["pose"] if spec.bag.pose else [])
     rospy.set_param("/use_sim_time", True)
     proc = play = None
     try:
         proc = ros_master.start_node("cqtd_ros1", "pose_ekf_node", NODE, ns,
                                      remaps={"sensors/odom": "odom/raw", "sensors/imu": "imu/data"})
-        wait_for(lambda: _subscribed(ros_master, [ns + "/odom/raw", ns + "/imu/data"]), 15.0,
-                 "the EKF subscribed")
-        play = subprocess.Popen(["rosbag", "play", "--clock", "-d", "0.3", "-q", bag,
-                                 "/go1_a/odom/raw:=%s/odom/raw" % ns,
-                                 "/go1_a/imu/data:=%s/imu/data" % ns,
-                                 "/go1_a/ground_truth:=%s/ground_truth" % ns],
+        wait_for(lambda: _subscribed([ns + "/" + t for t in topics]), 15.0, "the EKF subscribed")
+        play = subprocess.Popen(["rosbag", "play", "--clock", "-d", "0.3", "-q", bag]
+                                + ["/go1_a/%s:=%s/%s" % (t, ns, t) for t in
+                                   topics + ["ground_truth"]],
                                 env=ros_master.env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.STDOUT)
         assert play.wait(truth.duration * 3 + 30) == 0, "rosbag play failed"
@@ -92,11 +183,19 @@ def test_bag_replay_final_pose(ros_master, tmp_path, case):
     p = last.pose.pose
     pos, yaw = final_error(truth, (p.position.x, p.position.y, yaw_from_quaternion(p.orientation)))
     d = diagnostics(diag, ns)
-    print("%s: %.2f m in %.0f s, final error %.3f m (%.2f %%), yaw %.2f deg; odom gated "
-          "yaw_rate %s vx %s; imu accepted %s no_transform %s"
-          % (case, truth.distance, truth.duration, pos, 100 * pos / truth.distance, yaw,
-             d["odom gated yaw_rate"], d["odom gated vx"], d["imu accepted"],
-             d["imu no_transform"]))
-    assert pos <= pos_tol * truth.distance, (pos, truth.distance)
-    assert yaw <= yaw_tol
-    assert d["odom gated vx"] == "0"
+    name = "%s/%s: pose EKF" % (ns, NODE)
+    statuses = [(st.level, st.message) for _, arr in diag.msgs for st in arr.status
+                if st.name == name]
+    measured = ("final %.3f m (%.2f %% of %.1f m), yaw %.2f deg; odom gated yaw_rate %s, vx %s; "
+                "imu gated %s, no_transform %s, replayed %s; pose accepted %s, gated %s; "
+                "warnings: %s" % (
+                    pos, 100 * pos / truth.distance, truth.distance, yaw,
+                    d["odom gated yaw_rate"], d["odom gated vx"], d["imu gated"],
+                    d["imu no_transform"], d["imu replayed"], d["pose accepted"], d["pose gated"],
+                    "; ".join(sorted({re.sub(r"\b\d+(\.\d+)?\b", "#", r) for lv, m in statuses
+                                      if lv > 0 for r in m.split("; ")})) or "none"))
+    print("%s: %s" % (case, measured))
+    ROWS.append((case, spec.fault, spec.expected, measured))
+    assert pos <= spec.position_tolerance * truth.distance, (pos, truth.distance)
+    assert yaw <= spec.yaw_tolerance
+    spec.check(d, statuses)

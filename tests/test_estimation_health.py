@@ -67,3 +67,12 @@ def test_a_missing_transform_names_the_frame_error_for_odometry():
     now[Sensor.ODOM].no_transform = 50
     h = run(now, before, missing={Sensor.IMU: "go1_a/imu_link", Sensor.ODOM: "base_footprint"})
     assert h.level is Level.ERROR and h.message.startswith("odom: 50 not fused")
+
+
+def test_a_gap_between_two_reports_is_reported():
+    h = run(fresh(), None, None)
+    assert h.level is Level.OK
+    age = {Sensor.ODOM: 0.02, Sensor.IMU: 0.01, Sensor.POSE: None}
+    h = judge(CFG, True, False, fresh(), fresh(), age, FUSED, {},
+              {Sensor.ODOM: 1.02, Sensor.IMU: 0.02})
+    assert h.level is Level.WARN and "odom was stale: a gap of 1.0 s" in h.message

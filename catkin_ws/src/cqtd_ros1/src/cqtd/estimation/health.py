@@ -7,7 +7,8 @@ Rules (``judge``), each reason naming the sensor and, where it applies, the axis
   absolute pose when ``initial_pose.source`` is ``absolute``); odometry messages were dropped
   in the period because their frame has no transform to base (odometry carries the estimate);
 - WARN: odometry, or an IMU that fuses an axis, never applied or not applied for longer than its
-  timeout (stale); an absolute pose applied once and not for longer than ``pose_timeout`` (lost;
+  timeout (stale now, or at some moment of the period: a gap shorter than the period between two
+  diagnostics is reported too); an absolute pose applied once and not for longer than ``pose_timeout`` (lost;
   a source that never spoke is fine, it is optional); IMU or pose messages dropped for a missing
   transform; a fused axis gated in at least ``gated_warn_fraction`` of its messages (at least
   ``MIN_GATED`` of them) over the period;
@@ -50,7 +51,8 @@ def judge(cfg: PoseEkfNodeConfig, initialised: bool, has_absolute: bool,
           stats: Mapping[Sensor, SensorStats], before: Mapping[Sensor, SensorStats],
           staleness: Mapping[Sensor, Optional[float]],
           fused: Mapping[Sensor, Tuple[str, ...]],
-          missing_frames: Mapping[Sensor, str]) -> Health:
+          missing_frames: Mapping[Sensor, str],
+          worst_staleness: Optional[Mapping[Sensor, Optional[float]]] = None) -> Health:
     """The health over the period since ``before`` (see the module docstring).
 
     Args:
@@ -58,6 +60,8 @@ def judge(cfg: PoseEkfNodeConfig, initialised: bool, has_absolute: bool,
         staleness: per sensor, s since its last applied measurement (None: never).
         fused: per sensor, the axes it fuses (() = not used).
         missing_frames: per sensor, the last frame that had no transform to base (if any).
+        worst_staleness: per sensor, the largest staleness seen during the period (s; the
+            adapter samples it at its output rate); None: only ``staleness`` counts.
     """
     reasons: List[Tuple[Level, str]] = []
     if not initialised:
@@ -70,10 +74,14 @@ def judge(cfg: PoseEkfNodeConfig, initialised: bool, has_absolute: bool,
         if sensor is Sensor.IMU and not fused[sensor]:
             continue
         age = staleness[sensor]
+        worst = (worst_staleness or {}).get(sensor)
         if age is None:
             reasons.append((Level.WARN, "%s: none applied yet" % sensor.value))
         elif age > timeout:
             reasons.append((Level.WARN, "%s stale: none applied for %.1f s" % (sensor.value, age)))
+        elif worst is not None and worst > timeout:
+            reasons.append((Level.WARN, "%s was stale: a gap of %.1f s since the last report"
+                            % (sensor.value, worst)))
     age = staleness[Sensor.POSE]
     if fused[Sensor.POSE] and age is not None and age > cfg.pose_timeout:
         reasons.append((Level.WARN, "absolute pose lost: none applied for %.1f s" % age))
