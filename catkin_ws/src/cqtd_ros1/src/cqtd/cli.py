@@ -237,7 +237,8 @@ def cmd_dataset(args) -> int:
         raise CliError("dataset: %s: %s" % (".".join(str(p) for p in first["loc"]) or "config",
                                             first["msg"])) from None
     try:
-        manifest = build_dataset(args.out, cfg, workers=args.workers, progress=True)
+        manifest = build_dataset(args.out, cfg, workers=args.workers, progress=True,
+                                 ray_address=args.ray_address or None)
     except DatasetError as err:
         raise CliError(str(err)) from None
     print(describe_throughput(manifest))
@@ -337,14 +338,21 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--first-seed", type=int, default=0, help="first map seed (< 1,000,000)")
     d.add_argument("--maps", type=int, default=100)
     d.add_argument("--tasks-per-map", type=int, default=10)
-    d.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes")
+    d.add_argument("--workers", type=int, default=None,
+                   help="processes (local) or Ray CPUs (ray); default: all of this machine's, "
+                        "or of the Ray cluster given by --ray-address")
     d.add_argument("--horizon", type=int, default=64, help="L, states per trajectory")
     d.add_argument("--time-budget", type=float, default=10.0, help="s per task for astar")
     d.add_argument("--maps-per-shard", type=int, default=10)
     d.add_argument("--expert-margin", type=float, default=0.0,
                    help="m: the expert plans for the team this much wider first (room from "
                         "obstacles; 0 = the true team only)")
-    d.add_argument("--engine", choices=("local", "ray"), default="local")
+    d.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: multiprocessing; ray: Ray tasks on a local Ray instance or, "
+                        "with --ray-address, on that cluster")
+    d.add_argument("--ray-address", default="",
+                   help="address of a running Ray cluster (e.g. 10.0.0.5:6379 or auto); empty:"
+                        " start a local Ray instance for this run")
     d.set_defaults(func=cmd_dataset)
     tr = sub.add_parser("train", help="train the diffusion planner (options: cqtd train -- -h)",
                         add_help=False)

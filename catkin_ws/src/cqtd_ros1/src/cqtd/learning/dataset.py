@@ -44,10 +44,20 @@ else train. Seeds from ``TEST_FIRST_SEED`` (1,000,000: the benchmark's held-out 
 the test split; the config refuses them, so this command never generates test maps.
 
 Determinism: the shards' arrays depend only on the config, not on the worker count or
-engine, as long as no task hits ``time_budget_s`` (the expert is deterministic; a timed-out
-task depends on machine speed: the manifest counts them).
+engine, as long as no search hits ``time_budget_s`` (the expert is deterministic; a search
+that runs out of time depends on machine speed). The manifest counts both: ``timed_out``,
+tasks left without a plan by the budget, and ``budget_hits``, every search that hit it (also a
+widened-team search whose task then took the true team's plan).
+
+Engines: ``local`` runs the maps in a ``multiprocessing`` pool of ``workers`` processes (in
+this process for one worker); ``ray`` runs each map as a Ray task (``ray.remote``, one CPU,
+retried on another worker if its worker dies), at most twice as many in flight as there are
+workers, on a local Ray instance of ``workers`` CPUs or, given an address, on that cluster (by
+default all of its CPUs). Either way the parent writes the shards, so a dataset started with
+one engine can be finished with the other.
 """
 
+import itertools
 import json
 import math
 import os
@@ -101,7 +111,7 @@ class DatasetConfig(StrictModel):
                                     description="seed % validation_modulus == this -> validation")
     engine: Literal["local", "ray"] = Field(default="local",
                                             description="local: multiprocessing.Pool; ray: "
-                                                        "ray.util.multiprocessing.Pool")
+                                                        "Ray tasks (see the module docstring)")
     terrain: Dict[str, Any] = Field(default_factory=dict,
                                     description="TerrainConfig fields to override (JSON values;"
                                                 " lists become tuples)")
@@ -187,7 +197,8 @@ def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], D
     t0 = time.perf_counter()
     geom = TeamGeometry.load(cfg.calibration_dir or DEFAULT_CALIBRATION_DIR)
     stats: Dict[str, Any] = {"seed": seed, "tasks": 0, "planned": 0, "valid": 0, "margin": 0,
-                             "timed_out": 0, "generation_failed": False, "plan_s": 0.0}
+                             "timed_out": 0, "budget_hits": 0, "generation_failed": False,
+                             "plan_s": 0.0}
     rows: List[Dict[str, Any]] = []
     try:
         emap, tasks = generate_tasks(seed, cfg.terrain_config(), cfg.tasks_per_map,
@@ -205,6 +216,7 @@ def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], D
         for n, planner in enumerate(experts):
             res = planner.plan(emap, task, cfg.time_budget_s)
             stats["plan_s"] += res.planning_time_s
+            stats["budget_hits"] += "time budget" in res.message
             valid = res.success and check_plan(emap, geom, task, res.plan).valid
             if valid:
                 break
@@ -246,35 +258,91 @@ def _map_job(job: Tuple[int, str]) -> Tuple[int, Dict[str, np.ndarray], Dict[str
 
 
 # ------------------------------------------------------------------------------- engines
-class _InProcessPool:
-    """One worker: the jobs run in this process (same interface as ``Pool``)."""
+class _ProcessPool:
+    """``workers`` spawned processes (``multiprocessing``), or this process for one worker."""
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self._pool = None
+        if workers > 1:
+            import multiprocessing
+
+            self._pool = multiprocessing.get_context("spawn").Pool(processes=workers)
 
     def imap_unordered(self, fn, jobs, chunksize: int = 1) -> Iterator[Any]:
-        return map(fn, jobs)
+        if self._pool is None:
+            return map(fn, jobs)
+        return self._pool.imap_unordered(fn, jobs, chunksize=chunksize)
 
-    def __enter__(self) -> "_InProcessPool":
+    def __enter__(self) -> "_ProcessPool":
         return self
 
     def __exit__(self, *exc) -> None:
-        return None
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
 
 
-def make_pool(engine: str, workers: int):
-    """A context-managed pool with ``imap_unordered`` for ``engine`` ("local" or "ray")."""
-    if engine == "ray":
+class _RayPool:
+    """Ray tasks with the interface of ``Pool``: one task per job (``ray.remote``, one CPU,
+    retried up to ``RAY_TASK_RETRIES`` times when its worker dies), at most ``2 x workers`` in
+    flight, results in completion order. Joins the cluster at ``address`` (all its CPUs unless
+    ``workers`` is given) or starts a local Ray instance of ``workers`` CPUs, and shuts down
+    only a Ray it started itself."""
+
+    def __init__(self, workers: Optional[int], address: Optional[str] = None):
         try:
-            from ray.util.multiprocessing import Pool as RayPool
+            import ray
         except ImportError as err:
-            raise DatasetError("engine 'ray' needs the ray package (pip install 'ray[default]');"
-                               " it is not installed: use engine 'local'") from err
-        return RayPool(processes=workers)
+            raise DatasetError("engine 'ray' needs the ray package (pip install ray); it is "
+                               "not installed: use engine 'local'") from err
+        self._ray = ray
+        self._started = False
+        if not ray.is_initialized():
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(num_cpus=max(1, int(workers or os.cpu_count() or 1)),
+                         include_dashboard=False, log_to_driver=False)
+            self._started = True
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        self.workers = max(1, int(workers)) if workers else max(1, cpus)
+        self.address = address
+
+    def imap_unordered(self, fn, jobs, chunksize: int = 1) -> Iterator[Any]:
+        ray = self._ray
+        remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(fn)
+        todo = iter(jobs)
+        pending = [remote.remote(job) for job in itertools.islice(todo, 2 * self.workers)]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                yield ray.get(ref)
+            pending.extend(remote.remote(job) for job in itertools.islice(todo, len(done)))
+
+    def __enter__(self) -> "_RayPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._started:
+            self._ray.shutdown()
+
+
+#: Times Ray reruns a map whose worker died before giving up on the run.
+RAY_TASK_RETRIES = 3
+
+
+def make_pool(engine: str, workers: Optional[int], ray_address: Optional[str] = None):
+    """A context-managed pool with ``imap_unordered`` and ``workers`` (the processes or Ray
+    CPUs it uses) for ``engine`` ("local" or "ray"); ``workers`` None = all CPUs (this
+    machine's, or the Ray cluster's at ``ray_address``)."""
+    if engine == "ray":
+        return _RayPool(workers, ray_address)
     if engine != "local":
         raise DatasetError("unknown engine %r (local, ray)" % engine)
-    if workers <= 1:
-        return _InProcessPool()
-    import multiprocessing
-
-    return multiprocessing.get_context("spawn").Pool(processes=workers)
+    if ray_address:
+        raise DatasetError("a Ray address needs engine 'ray'")
+    return _ProcessPool(max(1, int(workers or os.cpu_count() or 1)))
 
 
 # ---------------------------------------------------------------------------- the writer
@@ -369,21 +437,21 @@ def _stored_key(manifest: Dict[str, Any], config: DatasetConfig) -> Any:
 
 def _totals(shards: List[Dict[str, Any]]) -> Dict[str, Any]:
     keys = ("samples", "train", "validation", "maps", "tasks", "planned", "valid", "margin",
-            "timed_out", "generation_failed")
+            "timed_out", "budget_hits", "generation_failed")
     return {k: int(sum(s.get(k, 0) for s in shards)) for k in keys}
 
 
 def build_dataset(out_dir: str, config: DatasetConfig, workers: Optional[int] = None,
-                  progress: bool = True) -> Dict[str, Any]:
+                  progress: bool = True, ray_address: Optional[str] = None) -> Dict[str, Any]:
     """Generate (or finish) the dataset of ``config`` in ``out_dir``; returns the manifest.
 
-    Maps are planned in parallel (``workers`` processes, default ``os.cpu_count()``; engine
-    ``config.engine``); the parent writes each shard once all its map seeds are in.
+    Maps are planned in parallel (engine ``config.engine``: ``workers`` processes or Ray CPUs,
+    default all of this machine's, or of the Ray cluster at ``ray_address``); the parent
+    writes each shard once all its map seeds are in.
 
     Raises:
         DatasetError: ``out_dir`` holds a dataset of another config, or the engine is missing.
     """
-    workers = max(1, int(workers or os.cpu_count() or 1))
     os.makedirs(out_dir, exist_ok=True)
     manifest = read_manifest(out_dir)
     if manifest is None:
@@ -406,8 +474,14 @@ def build_dataset(out_dir: str, config: DatasetConfig, workers: Optional[int] = 
     t0 = time.perf_counter()
     n_samples = 0
     worker_s = 0.0
-    with make_pool(config.engine, min(workers, max(1, len(jobs)))) as pool, \
-            tqdm(total=len(jobs), desc="dataset", unit="map", disable=not progress) as bar:
+    if config.engine == "ray" and jobs:
+        pool = make_pool("ray", workers, ray_address)
+    else:
+        local = max(1, int(workers or os.cpu_count() or 1))
+        pool = make_pool("local", min(local, max(1, len(jobs))))
+        pool.workers = local      # the per-core figure counts the cores asked for
+    start_s = time.perf_counter() - t0
+    with pool, tqdm(total=len(jobs), desc="dataset", unit="map", disable=not progress) as bar:
         for seed, samples, stats in pool.imap_unordered(_map_job, jobs, chunksize=1):
             k = seed_shard[seed]
             buffers[k][seed] = (samples, stats)
@@ -421,9 +495,12 @@ def build_dataset(out_dir: str, config: DatasetConfig, workers: Optional[int] = 
                 manifest["totals"] = _totals(manifest["shards"])
                 _atomic_json(os.path.join(out_dir, MANIFEST_NAME), manifest)
     wall = time.perf_counter() - t0
+    workers = pool.workers
     manifest["runs"].append({
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "engine": config.engine, "workers": workers, "cpu_count": os.cpu_count(),
+        "ray_address": ray_address if config.engine == "ray" else None,
+        "engine_start_s": round(start_s, 3),
         "maps": len(jobs), "shards_written": len(pending), "samples": n_samples,
         "wall_s": round(wall, 3), "worker_s": round(worker_s, 3),
         "samples_per_core_s": (n_samples / (wall * workers)) if jobs and wall > 0 else None,
@@ -455,6 +532,7 @@ def _write_shard(out_dir: str, cfg: DatasetConfig, k: int,
         "valid": int(sum(s["valid"] for s in stats)),
         "margin": int(sum(s["margin"] for s in stats)),
         "timed_out": int(sum(s["timed_out"] for s in stats)),
+        "budget_hits": int(sum(s["budget_hits"] for s in stats)),
         "generation_failed": int(sum(s["generation_failed"] for s in stats)),
         "plan_s": round(float(sum(s["plan_s"] for s in stats)), 3),
     }
