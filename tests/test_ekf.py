@@ -483,3 +483,25 @@ def test_the_gyro_bias_is_learnt_at_rest_and_removed():
     raw = run(cfg)
     assert raw.gyro_bias == 0.0
     assert abs(raw.estimate(20.0)[0][State.YAW]) > 0.03      # ~ the bias integrated over 18 s
+
+
+def test_differential_odometry_fuses_the_pose_change_as_the_twist():
+    cfg = EkfConfig.model_validate({"odom": {"differential": True}})
+    f = PoseFilter(cfg)
+    start = (1.0, -2.0, 0.5)
+    v = (0.3, 0.05, 0.2)
+    # A driver that publishes its pose but a zero twist: the twist comes from the pose change.
+    assert f.update_odom(0.0, (0.0, 0.0, 0.0), ZERO3, pose=start) is Outcome.ACCEPTED
+    assert f.initialised
+    for k in range(1, 251):
+        t = k * 0.02
+        assert f.update_odom(t, (0.0, 0.0, 0.0), ZERO3, pose=truth(t, v, start)) \
+            is Outcome.ACCEPTED
+    x, _ = f.estimate(5.0)
+    tx, ty, tyaw = truth(5.0, v, start)
+    assert math.hypot(x[State.X] - tx, x[State.Y] - ty) < 0.02
+    assert abs(wrap_angle(x[State.YAW] - tyaw)) < 0.01
+    assert x[[State.VX, State.VY, State.WZ]] == pytest.approx(v, abs=0.01)
+    # Out of order (not newer than the previous pose): nothing to fuse.
+    assert f.update_odom(4.99, (0.0, 0.0, 0.0), ZERO3, pose=truth(4.99, v, start)) \
+        is Outcome.EMPTY

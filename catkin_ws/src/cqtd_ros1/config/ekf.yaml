@@ -96,6 +96,11 @@ filter:
     variance_floor: {vx: 2.5e-3, vy: 2.5e-3, yaw_rate: 2.5e-3}
     # default {} (the message's covariance).
     variance_override: {}
+    # Differential (relative) mode: fuse the change of the odometry's pose between consecutive
+    # messages, as the base's twist, instead of the message's twist (for drivers whose twist is
+    # missing or wrong); the message's twist covariance (or the floor) still applies. The
+    # drifting absolute odometry pose itself is never fused. bool, default false.
+    differential: false
   # IMU (sensors/imu, sensor_msgs/Imu) in its frame_id (rotated into base_frame through TF):
   # yaw_rate = angular velocity about base z; yaw = the base's heading from the orientation
   # (skipped when orientation_covariance[0] == -1); ax = linear acceleration along base x.

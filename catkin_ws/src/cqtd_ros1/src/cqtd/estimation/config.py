@@ -150,6 +150,11 @@ class OdomSensor(SensorConfig):
     variance_floor: Dict[AxisName, float] = Field(
         default={"vx": 2.5e-3, "vy": 2.5e-3, "yaw_rate": 2.5e-3},
         description="(m/s)^2, (m/s)^2, (rad/s)^2")
+    differential: bool = Field(
+        default=False,
+        description="fuse the change of the odometry's pose between consecutive messages, as "
+                    "the base's twist, instead of the message's twist (drivers whose twist is "
+                    "missing or wrong); the message's twist covariance still applies")
 
 
 class ImuSensor(SensorConfig):

@@ -20,6 +20,8 @@ sensor offers the axes it measures and fuses those listed in its config's ``fuse
 
 - ``update_odom``: (v_x, v_y, omega) in the base frame, covariance [3, 3]; its raw pose starts
   the filter when ``initial_pose.source`` is ``odometry`` (``param``: at the configured pose);
+  with ``odom.differential`` the twist is the change of the raw pose since the previous message
+  instead (relative fusion: the odometry's drifting absolute pose itself is never fused);
 - ``update_imu``: omega (rad/s), optionally the base's heading (rad) and a_x (m/s^2);
 - ``update_pose``: (x, y, yaw) in map, covariance [3, 3]; it initialises a filter that has not
   started, and (``pose.anchor``) the first one after a start without an absolute pose moves the
@@ -61,6 +63,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from cqtd.angles import wrap_angle
+from cqtd.estimation import planar
 from cqtd.estimation.config import AXES, EkfConfig, SensorConfig
 
 
@@ -227,6 +230,7 @@ class PoseFilter:
         self._history: List[_Entry] = []
         self._absolute = False      # an absolute pose initialised, anchored or was fused
         self._pending: List[Tuple[float, float]] = []   # gyro samples waiting for odometry
+        self._odom_prev: Optional[Tuple[float, Tuple[float, ...]]] = None  # differential
         self._bias = 0.0            # rad/s, the gyro's learnt yaw-rate bias
         self._bias_samples = 0
         self._bias_stamp: Optional[float] = None
@@ -301,7 +305,6 @@ class PoseFilter:
         its [3, 3] covariance (zeros allowed: the floor applies). ``pose``: the odometry's raw
         pose (x m, y m, yaw rad in its odom frame); the first one starts the filter when
         ``initial_pose.source`` is ``odometry``."""
-        self._confirm_rest(stamp, twist)
         start = None
         if self._base is None:
             ip = self.cfg.initial_pose
@@ -309,7 +312,30 @@ class PoseFilter:
                 start = (ip.x, ip.y, ip.yaw)
             elif ip.source == "odometry" and pose is not None:
                 start = tuple(float(v) for v in pose)
+        if self.cfg.odom.differential:
+            delta = self._differential(stamp, pose)
+            if delta is None:      # the first pose (or an out-of-order one): nothing to fuse
+                return self._submit(Sensor.ODOM, stamp, (), (), np.zeros((0, 0)), now, start)
+            twist = delta
+        self._confirm_rest(stamp, twist)
         return self._submit(Sensor.ODOM, stamp, ("vx", "vy", "yaw_rate"), twist, cov, now, start)
+
+    def _differential(self, stamp: float, pose: Optional[Sequence[float]]
+                      ) -> Optional[Tuple[float, float, float]]:
+        """``odom.differential``: the base's twist from the previous odometry pose to ``pose``
+        (expressed in the previous base frame, divided by the time between them), or None for
+        the first pose, a non-finite one, or one not newer than the previous."""
+        if pose is None or not (math.isfinite(stamp) and all(math.isfinite(v) for v in pose)):
+            return None
+        prev = self._odom_prev
+        if prev is not None and stamp <= prev[0] + 1e-6:
+            return None
+        self._odom_prev = (float(stamp), tuple(float(v) for v in pose))
+        if prev is None:
+            return None
+        d = planar.compose(planar.inverse(prev[1]), pose)
+        dt = stamp - prev[0]
+        return (d[0] / dt, d[1] / dt, d[2] / dt)
 
     def update_imu(self, stamp: float, yaw_rate: float, yaw_rate_var: float,
                    yaw: Optional[float] = None, yaw_var: float = 0.0,
