@@ -175,3 +175,18 @@ def test_move_costs_and_goal_distances_match_the_plain_computations(fixture):
         assert np.isfinite(got).sum() > 1000
         assert np.array_equal(got, expect)
     assert len(seen) == 6
+
+
+def test_building_a_planner_compiles_its_loops():
+    """No numba compile lands inside a timed plan: building the planner (or any registry
+    planner) compiles, or loads from the cache, every loop the search runs."""
+    from cqtd.planning import cspace, lattice_search
+    from cqtd.planning.registry import make_planner
+    from cqtd.team import cell_scan
+
+    make_planner("rrtstar", TeamGeometry.load(DEFAULT_CALIBRATION_DIR))
+    assert cell_scan.robot_steps.signatures and cell_scan.payload_gaps.signatures
+    AStarPlanner(TeamGeometry.load(DEFAULT_CALIBRATION_DIR))
+    for kernel in (lattice_search._search, lattice_search._dijkstra, lattice_search._push,
+                   cspace._step_ok_kernel, cspace._payload_ok_kernel):
+        assert kernel.signatures, kernel

@@ -67,6 +67,17 @@ class AStarConfig:
     max_repairs: int = 20
 
 
+def warm_up_kernels() -> None:
+    """Compile (or load from numba's cache) every compiled loop ``astar`` runs, once per
+    process; planners call it when built, so a cold compile (seconds) is never timed."""
+    from cqtd.planning import cspace, lattice_search
+    from cqtd.team import cell_scan
+
+    cell_scan.warm_up()
+    cspace.warm_up()
+    lattice_search.warm_up()
+
+
 class AStarPlanner:
     """Weighted A* over (x, y, psi, formation); see the module docstring."""
 
@@ -80,6 +91,7 @@ class AStarPlanner:
         self.geom = geometry
         self.cfg = config
         self.clock = clock
+        warm_up_kernels()   # compiled loops ready before any timed plan
         self._cache: Tuple[Optional[ElevationMap], Optional[LatticeCSpace]] = (None, None)
         self._costs: Tuple[Optional[LatticeCSpace], Optional[np.ndarray]] = (None, None)
         #: the search's per-state arrays, reused task after task (one search at a time)

@@ -262,3 +262,22 @@ def _inside_map(cx: np.ndarray, cy: np.ndarray, corners: np.ndarray, extent) -> 
     okx = (cx + corners[:, 0].min() >= x0) & (cx + corners[:, 0].max() <= x1)
     oky = (cy + corners[:, 1].min() >= y0) & (cy + corners[:, 1].max() <= y1)
     return oky[:, None] & okx[None, :]
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the stencil loops for the argument types
+    ``build_cspace`` passes, once per process (see ``team.cell_scan.warm_up``)."""
+    global _WARM
+    if _WARM:
+        return
+    H = np.zeros((6, 6), np.float32)
+    z = np.zeros((2, 2), np.float32)
+    cells = np.zeros(1, np.int64)
+    for k in (1, 2):
+        _step_ok_kernel(H, 1, k, cells, cells, z, np.float32(0.1))
+        _payload_ok_kernel(H, 1, k, cells, cells, np.zeros(1, np.float32), np.float32(0.03),
+                           z, z)
+    _WARM = True

@@ -444,3 +444,26 @@ def goal_distances(free: np.ndarray, goal: np.ndarray, steps: np.ndarray,
     return _dijkstra(np.ascontiguousarray(free), np.ascontiguousarray(goal),
                      np.ascontiguousarray(steps, dtype=np.int64),
                      np.ascontiguousarray(weights, dtype=np.float64))
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the search and the Dijkstra for the argument types
+    ``AStarPlanner`` passes, once per process (see ``team.cell_scan.warm_up``): a search over
+    a two-state lattice to its goal."""
+    global _WARM
+    if _WARM:
+        return
+    ones = np.ones((1, 2), dtype=bool)
+    dist = goal_distances(ones, np.array([[False, True]]), np.array([[1, 0]], np.int64),
+                          np.array([0.1]))
+    problem = LatticeProblem(
+        valid=np.ones(4, dtype=bool), turnable=np.ones(2, dtype=bool),
+        costs=np.ones((1, 2, 1)), moves=np.array([[1, 0, 0, 0]], np.int64), dist=dist,
+        heading_cost=np.zeros(1), goal_cell=np.array([[False, True]]),
+        goal_bin=np.ones(1, dtype=bool), vmax=0.5, length_weight=0.2, weight=1.3,
+        has_yaw=False)
+    lattice_astar(problem, [(0, 0.0)], {(1, 0)}, lambda: 0.0, 1.0)
+    _WARM = True

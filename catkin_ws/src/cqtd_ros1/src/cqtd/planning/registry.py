@@ -106,8 +106,12 @@ def check_settings(name: str, settings: Optional[Dict[str, Any]] = None) -> None
 def make_planner(name: str, geometry: TeamGeometry,
                  settings: Optional[Dict[str, Any]] = None) -> Planner:
     """Construct the planner called ``name`` for the team ``geometry``, with its config's
-    defaults overridden by ``settings``."""
+    defaults overridden by ``settings``. The compiled segment checks every planner runs
+    are compiled (or loaded from numba's cache) here, before any timed plan."""
+    from cqtd.team.cell_scan import warm_up
+
     entry, config = _config(name, settings)
+    warm_up()
     return entry.build(geometry, config)
 
 

@@ -164,3 +164,23 @@ def payload_gaps(elev, origin_x, origin_y, res, x0, x1, y0, y1, cx, cy, c, s, lo
         leaves[n] = _leaves(x0, x1, y0, y1, cx[n], cy[n], c[n], s[n], lo[n], hi[n],
                             half_width)
     return gap, first_finite, leaves
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) both loops for the argument types
+    ``evaluate_states`` passes, once per process: a planner calls this when it is built, so
+    no compile lands inside a timed plan (a cold compile takes seconds)."""
+    global _WARM
+    if _WARM:
+        return
+    elev = np.zeros((3, 3), np.float32)
+    elev.setflags(write=False)                 # as ElevationMap holds its grid
+    one = np.zeros(1)
+    robot_steps(elev, 0.0, 0.0, 0.1, -0.05, 0.25, -0.05, 0.25, one + 0.1, one + 0.1, one + 1.0,
+                one, one - 0.05, one + 0.05, 0.05, one)
+    payload_gaps(elev, 0.0, 0.0, 0.1, -0.05, 0.25, -0.05, 0.25, one + 0.1, one + 0.1,
+                 one + 1.0, one, one, one + 0.1, 0.05, one, one, one + 0.1, 0.03)
+    _WARM = True
