@@ -190,3 +190,26 @@ def test_building_a_planner_compiles_its_loops():
     for kernel in (lattice_search._search, lattice_search._dijkstra, lattice_search._push,
                    cspace._step_ok_kernel, cspace._payload_ok_kernel):
         assert kernel.signatures, kernel
+
+
+def test_one_planner_plans_from_two_threads_alike(fixture):
+    """Searches from several threads on one planner take separate search arrays."""
+    import threading
+
+    meta, maps, arrays = fixture
+    rows = [r for r in meta["rows"] if r["map"] == 1 and r["geometry"] == 0]
+    planner = AStarPlanner(TeamGeometry.load(DEFAULT_CALIBRATION_DIR))
+    planner.plan(maps[1], _task(rows[0]), BUDGET_S)       # C-space built once, before
+    results = {}
+
+    def plan(row):
+        results[row["task"]] = planner.plan(maps[1], _task(row), BUDGET_S)
+
+    threads = [threading.Thread(target=plan, args=(row,)) for row in rows]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for row in rows:
+        assert results[row["task"]].success == row["success"]
+        assert int(results[row["task"]].info["expansions"]) == row["expansions"]

@@ -94,8 +94,9 @@ class AStarPlanner:
         warm_up_kernels()   # compiled loops ready before any timed plan
         self._cache: Tuple[Optional[ElevationMap], Optional[LatticeCSpace]] = (None, None)
         self._costs: Tuple[Optional[LatticeCSpace], Optional[np.ndarray]] = (None, None)
-        #: the search's per-state arrays, reused task after task (one search at a time)
-        self.workspace = SearchWorkspace()
+        #: idle per-state arrays of the search, reused task after task; a search takes one
+        #: (or makes one when all are busy: plans from several threads stay apart)
+        self._workspaces: List[SearchWorkspace] = []
 
     def cspace(self, emap: ElevationMap) -> LatticeCSpace:
         """The lattice C-space of ``emap`` (kept for the next task on the same map)."""
@@ -347,11 +348,15 @@ class _Search:
         """Weighted A* from the start vertices: the chain of (vertex, move into it; -1 for
         the first) to the goal (``lattice_search.lattice_astar``)."""
         starts = [(s, c) for s, (c, _, _) in self._starts.items() if s not in self._forbidden]
+        idle = self.p._workspaces
+        try:
+            workspace = idle.pop()              # atomic: one search per workspace
+        except IndexError:
+            workspace = SearchWorkspace()
         try:
             chain, self.expansions = lattice_astar(self.problem(), starts, blocked,
                                                    self.p.clock, self.deadline,
-                                                   self.expansions,
-                                                   workspace=self.p.workspace)
+                                                   self.expansions, workspace=workspace)
         except SearchTimeout as stop:
             self.expansions = stop.expansions
             raise PlanningFailure("time budget exceeded after %d expansions"
@@ -361,6 +366,8 @@ class _Search:
             raise PlanningFailure("no path: the search lattice was exhausted (%d expansions)"
                                   % self.expansions,
                                   {"expansions": self.expansions, "exhausted": True}) from None
+        finally:
+            idle.append(workspace)
         return chain
 
     def path(self, chain: List[Tuple[int, int]]):
