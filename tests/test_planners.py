@@ -73,7 +73,12 @@ def assert_valid_result(emap, geom, task, result):
 
 
 # ------------------------------------------------------------------- the contract
-@pytest.fixture(params=planner_names())
+#: Held to the contract below: every planner but the model measured alone (cqtd_model_only, the
+#: benchmark's figure for the model; on flat ground its plan is valid but ~6.6 m for 4 m).
+CONTRACT = [n for n in planner_names() if n != "cqtd_model_only"]
+
+
+@pytest.fixture(params=CONTRACT)
 def planner(request, geom):
     return make_planner(request.param, geom)
 
@@ -102,6 +107,12 @@ def test_planner_settings_override_the_config_defaults(geom):
         assert "planner %s" % name in str(err.value)
     with pytest.raises(PlannerSettingsError, match="mapping"):
         check_settings("astar", [1, 2])
+    # the model alone: no route, no fallback, and settings cannot put them back
+    alone = make_planner("cqtd_model_only", geom, {"candidates": 4})
+    assert alone.name == "cqtd_model_only" and alone.config.candidates == 4
+    assert alone.config.fallback == "none" and alone.config.route_candidate is False
+    with pytest.raises(PlannerSettingsError, match="cqtd_model_only.*belongs to planner cqtd"):
+        check_settings("cqtd_model_only", {"fallback": "astar"})
     with pytest.raises(UnknownPlannerError):
         check_settings("warp", {})
 

@@ -40,9 +40,28 @@ def _cqtd_config(settings: Dict[str, Any]):
     return _parse("cqtd", CQTDConfig, settings)
 
 
+#: What makes ``cqtd_model_only`` the model alone: no coarse route as a candidate, no search
+#: when no sample is valid (samples and their repair only).
+MODEL_ONLY = {"fallback": "none", "route_candidate": False}
+
+
+def _cqtd_model_only_config(settings: Dict[str, Any]):
+    clash = {k: v for k, v in settings.items() if k in MODEL_ONLY and v != MODEL_ONLY[k]}
+    if clash:
+        raise PlannerSettingsError("planner cqtd_model_only: is the model alone (%s); %s "
+                                   "belongs to planner cqtd" % (MODEL_ONLY, clash))
+    return _cqtd_config(dict(settings, **MODEL_ONLY))
+
+
 def _cqtd(geometry: TeamGeometry, config) -> Planner:
     from cqtd.planning.diffusion import CQTDPlanner
     return CQTDPlanner(geometry, config)
+
+
+def _named(planner: Planner, name: str) -> Planner:
+    """The planner reporting as ``name`` (benchmark rows, plan files, node diagnostics)."""
+    planner.name = name
+    return planner
 
 
 def _dqn_config(settings: Dict[str, Any]):
@@ -71,6 +90,9 @@ class _Entry(NamedTuple):
 _PLANNERS: Dict[str, _Entry] = {
     "astar": _Entry(lambda s: _parse("astar", AStarConfig, s), AStarPlanner),
     "cqtd": _Entry(_cqtd_config, _cqtd),
+    # the shipped cqtd's own model, measured alone (the paper's CQTD row has no fallback)
+    "cqtd_model_only": _Entry(_cqtd_model_only_config, lambda g, c: _named(
+        _cqtd(g, c), "cqtd_model_only")),
     "dqn": _Entry(_dqn_config, _dqn),
     "rrtstar": _Entry(lambda s: _parse("rrtstar", RRTStarConfig, s), RRTStarPlanner),
 }
