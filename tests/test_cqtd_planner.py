@@ -379,3 +379,67 @@ def test_model_without_position_channels_is_refused(tiny_model, tmp_path):
     with pytest.raises(ValueError, match="lack"):
         CQTDPlanner(GEOM, checkpoint=type(ck)(ck.folder, ck.config.model_copy(
             update={"model": bad}), ck.model, ck.schedule, ck.normalizer, ck.card))
+
+
+# ------------------------------------------------------------- the search beside the model
+def test_the_parallel_search_wins_where_the_model_has_nothing(tiny_model):
+    """search: parallel. Through a gate the untrained model samples nothing valid: the search,
+    started with the call in its own process, answers with the margin; on open ground the
+    route wins at once and the search still running is killed (a fresh worker is started),
+    and the next call is answered as usual."""
+    cfg = CQTDConfig(model_dir=tiny_model, repair_candidates=0, route_candidate=False,
+                     search="parallel")
+    planner = CQTDPlanner(GEOM, cfg)
+    try:
+        task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+        gate = planner.plan(wall_map(gap=2.0), task, 30.0)
+        assert gate.success and gate.info["search"] == "parallel", gate.message
+        assert gate.info["source"] == "astar" and gate.info["fallback_margin"]
+        assert check_plan(wall_map(gap=2.0), GEOM.widened(0.10), task, gate.plan).valid
+        # the same plan as the search run in this process after the model
+        after = CQTDPlanner(GEOM, cfg.model_copy(update={"search": "after"})).plan(
+            wall_map(gap=2.0), task, 30.0)
+        assert after.info["search"] == "after" and after.info["source"] == "astar"
+        np.testing.assert_allclose(gate.plan.robots_xy, after.plan.robots_xy)
+
+        planner.config = cfg.model_copy(update={"route_candidate": True})
+        open_ground = build_map((8.0, 8.0), 0.1, (0.05, 0.05))
+        won = planner.plan(open_ground, task, 30.0)
+        assert won.success and won.info["source"] == "route" and "fallback" not in won.info
+        planner.config = cfg
+        again = planner.plan(wall_map(gap=2.0), task, 30.0)   # after the search was cut off
+        assert again.success and again.info["source"] == "astar", again.message
+    finally:
+        planner.close()
+
+
+def test_the_search_mode_is_chosen_by_the_cores_and_off_without_fallback(tiny_model,
+                                                                         monkeypatch):
+    monkeypatch.setattr("os.cpu_count", lambda: 2)
+    p = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model))
+    assert p._search_worker is None and p.plan(wall_map(gap=2.0), straight_task(
+        (2.0, 4.0), (6.0, 4.0), PSI), 30.0).info["search"] == "after"
+    monkeypatch.setattr("os.cpu_count", lambda: 8)
+    p = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model, fallback="none"))
+    assert p._search_worker is None
+    p = CQTDPlanner(GEOM, CQTDConfig(model_dir=tiny_model))
+    try:
+        assert p._search_worker is not None
+    finally:
+        p.close()
+    with pytest.raises(ValueError):
+        CQTDConfig(search="sometimes")
+
+
+def test_the_parallel_search_runs_inside_the_planner_nodes_worker_too(tiny_model):
+    """The planner node runs cqtd in a ProcessPlanner worker: the search's own worker is a
+    process started from that one (not daemonic, so allowed), and it answers there."""
+    from cqtd.planning.worker import ProcessPlanner
+
+    settings = {"model_dir": tiny_model, "repair_candidates": 0, "route_candidate": False,
+                "search": "parallel"}
+    with ProcessPlanner("cqtd", GEOM, settings, nice=0) as planner:
+        task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
+        res = planner.plan(wall_map(gap=2.0), task, 30.0)
+    assert res.success and res.info["search"] == "parallel", res.message
+    assert res.info["source"] == "astar" and res.info["fallback_margin"]

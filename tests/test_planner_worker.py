@@ -149,6 +149,26 @@ def test_an_overrun_kills_the_worker_and_the_next_call_works(doomed):
     assert after.info["pid"] != old
 
 
+def test_abort_from_another_thread_ends_the_call_at_once_and_the_next_call_works(doomed):
+    import threading
+
+    old = doomed.worker_pid
+    out = {}
+    t = threading.Thread(target=lambda: out.update(res=doomed.plan(flat_map(), task("hang"),
+                                                                   60.0)))
+    t0 = time.monotonic()
+    t.start()
+    time.sleep(0.3)                      # the worker is sleeping in its "hang"
+    doomed.abort()
+    t.join(10.0)
+    assert not t.is_alive() and time.monotonic() - t0 < 10.0   # not the 60 s budget
+    res = out["res"]
+    assert not res.success and res.info == {"worker": "aborted"} and "aborted" in res.message
+    assert gone(old)
+    after = doomed.plan(flat_map(), task(), RESTART_BUDGET_S)
+    assert after.success and after.info["pid"] != old
+
+
 def test_a_real_overrun_on_a_large_map_is_cut_at_the_budget(geom):
     """astar on a 2000 x 2000 map (100 m at 0.05 m) with the goal inside a closed ring: it
     builds its C-space for about a minute whatever the budget; the worker is killed at it."""

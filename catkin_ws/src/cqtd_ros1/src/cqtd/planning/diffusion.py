@@ -31,10 +31,17 @@ One ``plan`` call:
    and wins; otherwise a candidate valid without the margin stays the answer, and without one
    the shortest valid repair after any share). Plans valid only without the margin graze
    obstacles and are the ones that touch them when driven.
-6. **Fallback**: still nothing valid -> ``astar`` with the remaining budget, first on the
-   geometry widened by each of ``fallback_margins_m`` in turn (each search at most
-   ``fallback_margin_share`` of what is left; its plan is still checked with the true
-   geometry), then on the true one; the result's ``info["fallback"]`` says so (``"astar"``,
+6. **Fallback**: still nothing valid -> the search (``planning.margin_search``): ``astar``
+   with the remaining budget, first on the geometry widened by each of ``fallback_margins_m``
+   in turn (each search at most ``fallback_margin_share`` of what is left; its plan is still
+   checked with the true geometry), then on the true one. With ``search: "parallel"`` (and
+   ``"auto"`` on a machine with 4 or more cores) the search does not wait for the model: it
+   runs from the start of the call in a worker process beside the sampler, and the first plan
+   valid with the margin wins (the model's, and the search is killed; or the search's, and the
+   model stops at its next stage); with neither, the model's plan valid without the margin
+   is kept, else the search's. (In a daemonic process, such as a multiprocessing pool's
+   worker, no process may be started: the search runs after; ``info["search"]`` says which.) So the planner is never slower than its search, and with the
+   model winning, faster. The result's ``info["fallback"]`` says so (``"astar"``,
    with ``info["fallback_margin"]`` true when a widened search found it and
    ``info["fallback_margin_m"]`` its margin, 0 for the true geometry), and ``info["source"]``
    names what produced the returned plan (``"sample"``, ``"route"``, ``"repair"`` or
@@ -56,6 +63,7 @@ repository by default, or ``$CQTD_MODELS_DIR/cqtd``, or ``CQTDConfig.model_dir``
 import contextlib
 import math
 import os
+import threading
 import time
 from typing import Any, Dict, Iterator, List, Literal, Optional, Tuple
 
@@ -73,6 +81,7 @@ from cqtd.learning.schedule import Inpainting, conditional_sample, start_goal_pi
 from cqtd.learning.trajectory import (Channel, LocalFrame, channels_to_states, height_window,
                                       local_frame, start_reference_z)
 from cqtd.planning.base import Plan, PlanResult
+from cqtd.planning.margin_search import MarginSearch, MarginSearchFactory
 from cqtd.team.constraints import evaluate_states
 from cqtd.team.timing import parametrise
 from cqtd.terrain.elevation_map import ElevationMap
@@ -134,6 +143,11 @@ class CQTDConfig(StrictModel):
     fallback_margin_share: float = Field(0.5, ge=0.0, le=1.0,
                                          description="share of the remaining budget each "
                                                      "widened fallback search may use")
+    search: Literal["auto", "parallel", "after"] = Field(
+        "auto", description="when the fallback search runs: 'after' the model found nothing "
+                            "valid (in this process); 'parallel' from the start, in a worker "
+                            "process beside the sampler, the first plan valid with the margin "
+                            "winning; 'auto' = parallel on a machine with 4 or more cores")
     margin_checks: int = Field(3, ge=0, le=1024,
                                description="valid candidates checked with the margin at most")
     reach_fraction: float = Field(0.9, gt=0.1, le=1.0,
@@ -158,8 +172,57 @@ class CQTDConfig(StrictModel):
 class _Leg:
     """One window's sampled trajectory: robots' xy [L, 2, 2], headings [L, 2] (map frame)."""
 
-    def __init__(self, xy: np.ndarray, yaw: np.ndarray, source: str) -> None:
+    def __init__(self, xy: np.ndarray, yaw: np.ndarray, source: str, roomy: bool) -> None:
         self.xy, self.yaw, self.source = xy, yaw, source
+        self.roomy = roomy   # valid with the margin too
+
+
+class _SearchWon(Exception):
+    """The parallel search found a plan valid with the margin first: the model stops."""
+
+
+class _Race:
+    """The search in its worker process, driven from a thread while the model samples."""
+
+    def __init__(self, worker, emap: ElevationMap, task: Task, budget: float) -> None:
+        self.worker = worker
+        self.result = None  # type: Optional[PlanResult]
+        self.lock = threading.Lock()
+        self.started = self.cancelled = False
+        self.done = threading.Event()
+        threading.Thread(target=self._run, args=(emap, task, budget), name="cqtd-search",
+                         daemon=True).start()
+
+    def _run(self, emap: ElevationMap, task: Task, budget: float) -> None:
+        with self.lock:
+            if self.cancelled:
+                self.done.set()
+                return
+            self.started = True
+        try:
+            res = self.worker.plan(emap, task, budget)
+        finally:
+            self.done.set()
+        with self.lock:
+            self.result = res
+
+    def won(self) -> bool:
+        """Whether the search has a plan valid with the margin now."""
+        r = self.result
+        return r is not None and r.success and bool(r.info.get("fallback_margin"))
+
+    def wait(self, timeout: float) -> Optional[PlanResult]:
+        self.done.wait(max(0.0, timeout))
+        with self.lock:
+            return self.result
+
+    def cancel(self) -> None:
+        """No longer wanted: the worker is killed if it is still searching."""
+        with self.lock:
+            self.cancelled = True
+            busy = self.started and not self.done.is_set()
+        if busy:
+            self.worker.abort()
 
 
 class CQTDPlanner:
@@ -186,7 +249,16 @@ class CQTDPlanner:
         self.weights = CostWeights()
         self._wide = geometry.widened(self.config.margin_m) if self.config.margin_m > 0 \
             else None
-        self._fallback = {}  # type: Dict[float, Any]
+        self._search = MarginSearch(geometry, self.config.fallback_margins_m,
+                                    self.config.fallback_margin_share, clock)
+        self._race = None  # type: Optional[_Race]
+        self._search_worker = None
+        if self._parallel():  # started with the model (load time, not planning time)
+            from cqtd.planning.worker import ProcessPlanner
+
+            self._search_worker = ProcessPlanner(
+                "astar", geometry, nice=0, kill_grace_s=0.5, factory=MarginSearchFactory(
+                    list(self.config.fallback_margins_m), self.config.fallback_margin_share))
         # torch imports its compiler stack on the first optimizer built (~2 s): pay for it
         # here, at load time, not inside the first plan that needs a repair.
         torch.optim.Adam([torch.zeros(1, requires_grad=True)])
@@ -195,56 +267,70 @@ class CQTDPlanner:
     def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
         t0 = self.clock()
         info = {"candidates": self.config.candidates, "legs": 0}  # type: Dict[str, Any]
+        race = None if self._search_worker is None else _Race(self._search_worker, emap, task,
+                                                              time_budget_s)
+        self._race = race
         try:
             plan, source, msg = self._plan(emap, task, t0, time_budget_s, info)
+        except _SearchWon:
+            plan, source, msg = None, "", "the search found a plan with the margin first"
         except (ValueError, RuntimeError) as err:  # a map or model problem: say it, never raise
             plan, source, msg = None, "", "cqtd failed: %s" % err
-        if plan is None and self.config.fallback == "astar":
+        finally:
+            self._race = None
+        roomy = bool(info.pop("roomy", False)) and plan is not None
+        info["search"] = "parallel" if race is not None else "after"
+        res = None  # type: Optional[PlanResult]
+        if race is not None:
+            if not roomy:  # the model has no plan with the margin: the search may
+                res = race.wait(time_budget_s + self._search_worker.kill_grace_s
+                                - (self.clock() - t0))
+            race.cancel()
+        elif plan is None and self.config.fallback == "astar":
             left = time_budget_s - (self.clock() - t0)
             if left > 0.0:
-                info["fallback"] = "astar"
-                res = self._fallback_plan(emap, task, t0, time_budget_s, info)
-                if res.success and res.plan is not None:
-                    plan, source = res.plan, "astar"
-                    msg = "no valid diffusion candidate (%s); astar fallback" % msg
-                else:
-                    msg = "%s; astar fallback failed: %s" % (msg, res.message)
+                res = self._search.plan(emap, task, left)
+        if res is not None and res.success and res.plan is not None \
+                and (plan is None or res.info.get("fallback_margin")):
+            info["fallback"] = "astar"
+            info["fallback_margin"] = bool(res.info.get("fallback_margin"))
+            info["fallback_margin_m"] = float(res.info.get("fallback_margin_m", 0.0))
+            plan, source = res.plan, "astar"
+            msg = "no valid diffusion candidate with the margin (%s); astar fallback" % msg \
+                if race is not None else "no valid diffusion candidate (%s); astar fallback" % msg
+        elif res is not None and plan is None:
+            info["fallback"] = "astar"
+            msg = "%s; astar fallback failed: %s" % (msg, res.message)
         info["source"] = source
         elapsed = self.clock() - t0
         if plan is None:
             return PlanResult(False, None, elapsed, msg or "no valid plan", info)
         return PlanResult(True, plan, elapsed, msg if source == "astar" else "", info)
 
+    def close(self) -> None:
+        """Stop the parallel search's worker process (if any)."""
+        if self._search_worker is not None:
+            self._search_worker.close()
+            self._search_worker = None
+
     # ------------------------------------------------------------------ internals
+    def _parallel(self) -> bool:
+        """Whether the search runs beside the model. Not in a daemonic process (a
+        multiprocessing pool's worker, e.g. the benchmark's): it may not start one."""
+        import multiprocessing
+
+        if self.config.fallback != "astar" or self.config.search == "after" \
+                or multiprocessing.current_process().daemon:
+            return False
+        return self.config.search == "parallel" or (os.cpu_count() or 1) >= 4
+
     def _astar(self, margin_m: float = 0.0):
         """The fallback ``astar`` on the team widened by ``margin_m`` (0: the true team)."""
-        if margin_m not in self._fallback:
-            from cqtd.planning.astar import AStarPlanner
-            self._fallback[margin_m] = AStarPlanner(
-                self.geom.widened(margin_m) if margin_m > 0 else self.geom)
-        return self._fallback[margin_m]
+        return self._search.planner(margin_m)
 
-    def _fallback_plan(self, emap: ElevationMap, task: Task, t0: float, budget: float,
-                       info: Dict[str, Any]) -> PlanResult:
-        """``astar`` with each margin in turn (a share of the budget left each), then
-        without."""
-        share = self.config.fallback_margin_share
-        margins = sorted((m for m in self.config.fallback_margins_m if m > 0), reverse=True) \
-            if share > 0 else []
-        for margin in margins:
-            left = budget - (self.clock() - t0)
-            if left <= 0.0:
-                break
-            res = self._astar(margin).plan(emap, task, share * left)
-            if res.success and res.plan is not None \
-                    and check_plan(emap, self.geom, task, res.plan).valid:
-                info["fallback_margin"], info["fallback_margin_m"] = True, margin
-                return res
-        info["fallback_margin"], info["fallback_margin_m"] = False, 0.0
-        left = budget - (self.clock() - t0)
-        if left <= 0.0:
-            return PlanResult(False, None, self.clock() - t0, "time budget spent")
-        return self._astar().plan(emap, task, left)
+    def _check_race(self) -> None:
+        if self._race is not None and self._race.won():
+            raise _SearchWon()
 
     def _plan(self, emap: ElevationMap, task: Task, t0: float, budget: float,
               info: Dict[str, Any]) -> Tuple[Optional[Plan], str, str]:
@@ -263,6 +349,8 @@ class CQTDPlanner:
             if self.clock() - t0 > budget:  # a plan after the deadline is no answer in time
                 return None, "", "time budget (%.3g s) spent at leg %d of %d" % (
                     budget, n + 1, len(goals))
+            info["roomy"] = info.get("roomy", True) and leg.roomy
+            self._check_race()
             xy_parts.append(leg.xy if n == 0 else leg.xy[1:])
             yaw_parts.append(leg.yaw if n == 0 else leg.yaw[1:])
             sources.append(leg.source)
@@ -292,18 +380,20 @@ class CQTDPlanner:
                 emap, frame, route_raw[None]))
             info["clean_samples"] = info.get("clean_samples", 0) + clean
             if roomy:  # valid with room for tracking error: nothing to sample for
-                return _Leg(route.robots_xy, route.robot_yaw, "route")
+                return _Leg(route.robots_xy, route.robot_yaw, "route", True)
+        self._check_race()
         raw = self._sample(emap, field, frame, headings, has_yaw, gen, route_raw)  # (B, L, C)
         info["sampled"] = info.get("sampled", 0) + len(raw)
         best, clean, roomy = self._best_valid(emap, leg_task, self._decode(emap, frame, raw))
         info["clean_samples"] = info.get("clean_samples", 0) + clean
         if best is not None and roomy:
-            return _Leg(best.robots_xy, best.robot_yaw, "sample")
+            return _Leg(best.robots_xy, best.robot_yaw, "sample", True)
+        self._check_race()
         kept = None  # type: Optional[_Leg]  # valid without the room, while the repair looks
         if route is not None and (best is None or _length(route) < _length(best)):
-            kept = _Leg(route.robots_xy, route.robot_yaw, "route")
+            kept = _Leg(route.robots_xy, route.robot_yaw, "route", False)
         elif best is not None:
-            kept = _Leg(best.robots_xy, best.robot_yaw, "sample")
+            kept = _Leg(best.robots_xy, best.robot_yaw, "sample", False)
         if kept is not None and not self.config.repair_for_margin:
             return kept
         if self.config.repair_candidates == 0 or self.config.repair_iters == 0:
@@ -322,8 +412,9 @@ class CQTDPlanner:
                 best = found
             if roomy or self.clock() - t0 > budget:
                 break
+            self._check_race()
         if best is not None and (roomy or kept is None):
-            return _Leg(best.robots_xy, best.robot_yaw, "repair")
+            return _Leg(best.robots_xy, best.robot_yaw, "repair", roomy)
         return kept
 
     def _sample(self, emap, field, frame: LocalFrame, headings, has_yaw: bool,

@@ -31,6 +31,7 @@ as a module (``python -m``) is re-imported there as ``__mp_main__``, as ``spawn`
 belongs under ``if __name__ == "__main__"``.
 """
 
+import atexit
 import contextlib
 import ctypes
 import math
@@ -42,6 +43,7 @@ import sys
 import threading
 import time
 import traceback
+import weakref
 from dataclasses import replace
 from typing import Any, Callable, Dict, Iterator, Optional, Tuple
 
@@ -200,6 +202,19 @@ def _main_script_hidden() -> Iterator[None]:
             main.__file__ = saved  # type: ignore[union-attr]
 
 
+#: The workers of this process not yet killed or closed (ended at exit).
+_LIVE: "weakref.WeakSet[_Worker]" = weakref.WeakSet()
+
+
+@atexit.register
+def _kill_workers_at_exit() -> None:
+    """At interpreter exit, before multiprocessing joins its non-daemonic children (atexit runs
+    last-registered first; this module imports multiprocessing before it registers)."""
+    for worker in list(_LIVE):
+        with contextlib.suppress(Exception):
+            worker.kill()
+
+
 class _Worker:
     """One started worker process and the caller's end of its pipe."""
 
@@ -207,11 +222,15 @@ class _Worker:
                  geometry: TeamGeometry, nice: int):
         self.conn, child = ctx.Pipe(duplex=True)
         main = threading.current_thread() is threading.main_thread()
-        self.process = ctx.Process(target=_worker_main, name="planner-worker", daemon=True,
+        # not daemonic, so that its planner may start processes of its own (the cqtd planner's
+        # parallel search); it still dies with this process (see _die_with_parent), and
+        # _kill_workers_at_exit ends the live ones before multiprocessing joins them
+        self.process = ctx.Process(target=_worker_main, name="planner-worker", daemon=False,
                                    args=(child, factory, geometry, nice, os.getpid(), main))
         with _main_script_hidden():
             self.process.start()
         child.close()   # the worker holds the only other end: its death is EOF here
+        _LIVE.add(self)
         self.name: Optional[str] = None   # the planner's name, once ready
         self.error: Optional[Tuple[str, str, str, str]] = None  # its start-up failure
         self.sent_map: Optional[ElevationMap] = None  # the map the worker holds
@@ -256,6 +275,7 @@ class _Worker:
             self.process.kill()
         self.process.join(CLOSE_WAIT_S)
         self.conn.close()
+        _LIVE.discard(self)
 
     def close(self) -> None:
         try:
@@ -310,6 +330,7 @@ class ProcessPlanner:
         self._ctx = multiprocessing.get_context("spawn")
         self._lock = threading.Lock()
         self._seq = 0
+        self._aborting = False
         self._worker: Optional[_Worker] = _Worker(self._ctx, self._factory, geometry, nice)
         ready = self._worker.wait_ready(time.monotonic() + float(start_timeout_s))
         if not ready:
@@ -347,7 +368,17 @@ class ProcessPlanner:
         """Kill the current worker, start a fresh one (it gets ready in the background)."""
         if self._worker is not None:
             self._worker.kill()
+        self._aborting = False
         self._worker = _Worker(self._ctx, self._factory, self.geometry, self.nice)
+
+    def abort(self) -> None:
+        """From any thread: kill the worker now. A call in flight returns at once, failed
+        (``info["worker"]`` ``"aborted"``); the next call starts a fresh worker. For a caller
+        that no longer wants the answer (another planner won the race)."""
+        worker = self._worker
+        if worker is not None and worker.process.is_alive():
+            self._aborting = True
+            worker.process.kill()
 
     # ------------------------------------------------------------------ planning
     def plan(self, emap: ElevationMap, task: Task, time_budget_s: float) -> PlanResult:
@@ -397,6 +428,9 @@ class ProcessPlanner:
                                   "starting" % (self.name, time_budget_s,
                                                 time.monotonic() - t0), "overrun")
                 msg = worker.receive()
+                if msg is None and self._aborting:
+                    self._restart()
+                    return failed("planner %s: aborted by its caller" % self.name, "aborted")
                 if msg is None:
                     exitcode = worker.process.exitcode
                     self._restart()
