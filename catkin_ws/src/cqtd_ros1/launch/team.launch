@@ -30,7 +30,10 @@
          here in /team they become those nodes' private params. -->
     <rosparam file="$(find cqtd_ros1)/config/teleop.yaml" command="load"/>
     <node pkg="cqtd_ros1" type="team_teleop_node" name="team_teleop" output="log"
-          respawn="true" respawn_delay="1"/>
+          respawn="true" respawn_delay="1">
+      <!-- teleop is limited by the same calibration as the rest of the team -->
+      <param name="calibration_dir" value="$(arg calibration_dir)"/>
+    </node>
     <!-- respawned, the logger goes on with the same trial in a new split (its ~runtime/ state;
          clear_params resets it on a fresh launch) -->
     <node if="$(arg record)" pkg="cqtd_ros1" type="trial_logger_node" name="trial_logger"

@@ -1,0 +1,42 @@
+"""The launch files' parameters as roslaunch resolves them (``roslaunch --dump-params``, no
+master): a calibration folder given to a launch reaches every node that reads calibration, and
+the trial logger's loss is watched only when it is launched."""
+
+import os
+import subprocess
+
+import yaml
+
+from ros_harness import REPO
+
+TASK = os.path.join(REPO, "tests", "data", "none.npz")   # a path is all --dump-params needs
+
+
+def dump(launch, *args):
+    out = subprocess.run(["roslaunch", "--dump-params", "cqtd_ros1", launch] + list(args),
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         universal_newlines=True, timeout=120)
+    assert out.returncode == 0, out.stdout
+    return yaml.safe_load(out.stdout)
+
+
+def test_team_launch_gives_every_node_its_calibration_folder():
+    params = dump("team.launch", "calibration_dir:=/x/cal")
+    for node in ("team_planner", "payload_monitor", "team_teleop", "trial_logger"):
+        assert params["/team/%s/calibration_dir" % node] == "/x/cal", node
+    assert params["/team/payload_monitor/liveness/warn_nodes"] == ["trial_logger"]
+
+
+def test_without_recording_nothing_watches_a_logger():
+    params = dump("team.launch", "record:=false")
+    assert "/team/trial_logger/log_dir" not in params
+    assert params["/team/payload_monitor/liveness/warn_nodes"] == []
+
+
+def test_sim_launch_passes_the_folder_down_to_both_robots_and_the_team():
+    params = dump("sim.launch", "task_file:=" + TASK, "calibration_dir:=/x/cal")
+    cal = {k: v for k, v in params.items() if "calibration" in k}
+    assert params["/team/team_teleop/calibration_dir"] == "/x/cal"
+    for robot in ("go1_a", "go1_b"):
+        mine = [v for k, v in cal.items() if k.startswith("/%s/" % robot)]
+        assert mine and all(str(v).startswith("/x/cal") for v in mine), (robot, cal)
