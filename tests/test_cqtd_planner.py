@@ -304,15 +304,33 @@ def test_without_fallback_a_failure_is_reported_not_raised(tiny_model):
 
 
 def test_sampling_is_seeded_per_task(tiny_model):
+    """The same task draws the same samples in two planners; another task index draws others
+    (the samples themselves compared, whether or not any is valid)."""
+    import dataclasses
+
     emap = build_map((8.0, 8.0), 0.1, (0.05, 0.05))
     task = straight_task((2.0, 4.0), (6.0, 4.0), PSI)
-    cfg = CQTDConfig(model_dir=tiny_model, fallback="none", repair_candidates=0)
-    a = CQTDPlanner(GEOM, cfg)
-    b = CQTDPlanner(GEOM, cfg)
+    cfg = CQTDConfig(model_dir=tiny_model, fallback="none", repair_candidates=0,
+                     route_candidate=False)
+    draws = []
+
+    def recording(planner):
+        sample = planner._sample
+
+        def wrapped(*args, **kw):
+            raw = sample(*args, **kw)
+            draws.append(raw.copy())
+            return raw
+        planner._sample = wrapped
+        return planner
+
+    a, b = recording(CQTDPlanner(GEOM, cfg)), recording(CQTDPlanner(GEOM, cfg))
     ra, rb = a.plan(emap, task, 5.0), b.plan(emap, task, 5.0)
+    a.plan(emap, dataclasses.replace(task, index=task.index + 1), 5.0)
+    assert len(draws) == 3 and draws[0].shape[0] == cfg.candidates
+    np.testing.assert_array_equal(draws[0], draws[1])
+    assert not np.allclose(draws[0], draws[2])
     assert ra.success == rb.success and ra.info == rb.info
-    if ra.plan is not None:
-        np.testing.assert_array_equal(ra.plan.robots_xy, rb.plan.robots_xy)
 
 
 @pytest.mark.parametrize("onednn", [False, True])

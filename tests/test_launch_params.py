@@ -5,9 +5,12 @@ the trial logger's loss is watched only when it is launched."""
 import os
 import subprocess
 
+import pytest
 import yaml
 
 from ros_harness import REPO
+
+pytestmark = pytest.mark.ros      # runs roslaunch
 
 TASK = os.path.join(REPO, "tests", "data", "none.npz")   # a path is all --dump-params needs
 

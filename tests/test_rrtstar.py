@@ -31,8 +31,11 @@ def assert_valid(emap, geom, task, result):
     return check
 
 
-def test_registered(geom):
-    assert isinstance(make_planner("rrtstar", geom), RRTStarPlanner)
+def test_registered_with_its_settings(geom):
+    planner = make_planner("rrtstar", geom, {"max_iterations": 77, "goal_bias": 0.3})
+    assert isinstance(planner, RRTStarPlanner) and planner.name == "rrtstar"
+    assert planner.cfg.max_iterations == 77 and planner.cfg.goal_bias == 0.3
+    assert planner.geom is geom
 
 
 def test_flat_plan_is_valid_and_each_segment_turns_little(geom):
