@@ -150,6 +150,11 @@ class OdomSensor(SensorConfig):
     variance_floor: Dict[AxisName, float] = Field(
         default={"vx": 2.5e-3, "vy": 2.5e-3, "yaw_rate": 2.5e-3},
         description="(m/s)^2, (m/s)^2, (rad/s)^2")
+    differential: bool = Field(
+        default=False,
+        description="fuse the change of the odometry's pose between consecutive messages, as "
+                    "the base's twist, instead of the message's twist (drivers whose twist is "
+                    "missing or wrong); the message's twist covariance still applies")
 
 
 class ImuSensor(SensorConfig):
@@ -164,6 +169,20 @@ class ImuSensor(SensorConfig):
         default=True,
         description="subtract gravity from the acceleration (through the IMU's orientation "
                     "when it has one, else for a level base) before fusing ax")
+    bias_at_rest: bool = Field(
+        default=True,
+        description="learn the gyro's yaw-rate bias while the odometry says the robot stands "
+                    "(its true yaw rate is 0 then) and subtract it from every yaw rate")
+    rest_speed: float = Field(default=0.02, gt=0.0, le=1.0,
+                              description="m/s: odometry |v_x|, |v_y| below this is at rest")
+    rest_yaw_rate: float = Field(default=0.02, gt=0.0, le=1.0,
+                                 description="rad/s: odometry |omega| below this is at rest")
+    bias_time_constant: float = Field(
+        default=5.0, gt=0.0, le=600.0,
+        description="s: the bias is a running mean of the yaw rates at rest, forgetting over "
+                    "this time")
+    max_bias: float = Field(default=0.05, gt=0.0, le=1.0,
+                            description="rad/s: the learnt bias is clipped to +- this")
 
 
 class PoseSensor(SensorConfig):
