@@ -57,6 +57,34 @@ class Footprint(StrictModel):
     width: float = Field(gt=0.0, le=2.0, description="m")
 
 
+class AxisValues(StrictModel):
+    """One number per body axis."""
+
+    vx: float = Field(gt=0.0, le=3.0)
+    vy: float = Field(gt=0.0, le=3.0)
+    wz: float = Field(gt=0.0, le=3.0)
+
+
+class FitRecord(StrictModel):
+    """Where fitted values came from."""
+
+    date: str
+    bag: str
+    method: str
+    residual_rms: Optional[Dict[str, float]] = None
+
+
+class Dynamics(StrictModel):
+    """The robot's response to commands, fitted from a calibration run (``cqtd calibrate``)."""
+
+    time_constant: float = Field(gt=0.0, le=5.0, description="s, first-order lag from the "
+                                                             "command to the legs' velocity")
+    velocity_scale: AxisValues = Field(description="measured motion / leg velocity, per axis")
+    yaw_rate_bias: Optional[float] = Field(None, ge=-0.5, le=0.5,
+                                           description="rad/s, the IMU's yaw rate at rest")
+    fitted: Optional[FitRecord] = None
+
+
 class RobotCalibration(StrictModel):
     """One robot's calibration file."""
 
@@ -66,6 +94,7 @@ class RobotCalibration(StrictModel):
     footprint: Footprint
     mount_height: float = Field(gt=0.0, le=2.0, description="m, ball joint above base_footprint")
     step_height: float = Field(gt=0.0, le=1.0, description="m, traversable height difference")
+    dynamics: Optional[Dynamics] = Field(None, description="optional: written by cqtd calibrate")
 
 
 class Payload(StrictModel):

@@ -264,6 +264,12 @@ def cmd_report(args) -> int:
     return report_main([args.trial] + (["--out", args.out] if args.out else []))
 
 
+def cmd_calibrate(args) -> int:
+    from cqtd.calibration_fit import main as calibrate_main
+
+    return calibrate_main(args.calibrate_args, calibration_dir=args.calibration)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cqtd", description=__doc__.split("\n")[0])
     p.add_argument("--calibration", default=DEFAULT_CALIBRATION_DIR,
@@ -369,6 +375,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("trial", help="<id>.json, a trial bag (or a split), or a folder of trials")
     rp.add_argument("--out", default=None, help="folder for the report (default: beside it)")
     rp.set_defaults(func=cmd_report)
+    ca = sub.add_parser("calibrate", help="fit a robot's lag, velocity scale and yaw-rate bias "
+                                          "from a calibration run's bag (cqtd calibrate -- -h)",
+                        add_help=False)
+    ca.add_argument("calibrate_args", nargs=argparse.REMAINDER,
+                    help="RUN.bag --robot NAME [--measured TOPIC] [--out FILE]")
+    ca.set_defaults(func=cmd_calibrate)
     return p
 
 
@@ -384,6 +396,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     args, extra = parser.parse_known_args(argv)
     if args.command in ("train", "train-dqn"):   # what follows belongs to the trainer
         args.train_args = extra + list(args.train_args)
+    elif args.command == "calibrate":
+        args.calibrate_args = extra + list(args.calibrate_args)
     elif extra:
         parser.error("unrecognized arguments: %s" % " ".join(extra))
     try:
