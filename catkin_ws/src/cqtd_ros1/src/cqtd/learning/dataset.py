@@ -54,7 +54,8 @@ this process for one worker); ``ray`` runs each map as a Ray task (``ray.remote`
 retried on another worker if its worker dies), at most twice as many in flight as there are
 workers, on a local Ray instance of ``workers`` CPUs or, given an address, on that cluster (by
 default all of its CPUs). Either way the parent writes the shards, so a dataset started with
-one engine can be finished with the other.
+one engine can be finished with the other. On a cluster every node plans with its own install
+of this package (the same revision as the driver's, which is what the manifest records).
 """
 
 import itertools
