@@ -7,7 +7,10 @@ IN_LINE). Moves: translate in 16 directions; rotate the payload one yaw bin abou
 (the robots' headings turn along); turn both robots in place by +-90 deg (formation switch;
 the ball joints leave headings free). Edge cost = the move's minimum time under both robots'
 anisotropic limits (``team.timing``) + ``length_weight`` x payload path length; the
-heuristic is the admissible straight-line time, inflated by ``heuristic_weight``.
+heuristic is the admissible time along the shortest 2-D path to the goal over the cells where
+some yaw and formation is valid (``_Search.goal_distances``) plus the yaw bins left to turn,
+inflated by ``heuristic_weight``. The search loop and the goal distances run compiled
+(``planning.lattice_search``), expanding what the plain-Python loop expanded.
 
 The start and goal poses are joined to nearby vertices by short segments; the finished path
 is checked with ``check_segments`` -- the very function the plan checker applies -- and a
