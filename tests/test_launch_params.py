@@ -43,3 +43,27 @@ def test_sim_launch_passes_the_folder_down_to_both_robots_and_the_team():
     for robot in ("go1_a", "go1_b"):
         mine = [v for k, v in cal.items() if k.startswith("/%s/" % robot)]
         assert mine and all(str(v).startswith("/x/cal") for v in mine), (robot, cal)
+
+
+def test_scripts_rosrun_runs_this_workspaces_nodes_and_names_a_missing_one(ros_master,
+                                                                         tmp_path):
+    import rosgraph
+
+    rosrun = os.path.join(REPO, "scripts", "rosrun")
+    bad = subprocess.run([rosrun, "cqtd_ros1", "no_such_node"], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, universal_newlines=True, timeout=30)
+    assert bad.returncode == 2 and "no node no_such_node in package cqtd_ros1" in bad.stdout
+    proc = subprocess.Popen([rosrun, "cqtd_ros1", "trial_logger_node", "__name:=rosrun_probe",
+                             "_log_dir:=%s" % tmp_path, "_topics:=[/nothing]"],
+                            env=ros_master.env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        master = rosgraph.Master("/probe")
+        from ros_harness import wait_for
+
+        wait_for(lambda: any(n == "/rosrun_probe" for _, nodes in master.getSystemState()[0]
+                             for n in nodes), 30.0, "the node registered")
+    finally:
+        from cqtd_ros1.mission import stop_process_group
+
+        stop_process_group(proc, 20.0)
