@@ -6,7 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from cqtd.calibration import default_geometry
 from cqtd.cli import main
+from cqtd.planning.registry import make_planner
 from cqtd.io.task_file import Task, load_tasks, save_tasks
 
 from team_maps import build_map
@@ -138,6 +140,18 @@ def test_start_in_collision(tmp_path, capsys):
     rc = main(["plan", "--tasks", path, "--out", str(out)])
     assert_one_line_error(capsys, rc, "task 0", "collision")
     assert not out.exists()
+
+
+def test_unknown_terrain_under_the_start_is_named_as_such(tmp_path, capsys):
+    """Not 'in collision': the map does not know what is under the robots."""
+    path = small_task_file(tmp_path / "tasks.npz", terrain=lambda x, y: np.where(
+        np.hypot(x - 2.0, y - 4.0) < 1.0, np.nan, 0.0))
+    rc = main(["plan", "--tasks", path, "--out", str(tmp_path / "p.json")])
+    assert_one_line_error(capsys, rc, "task 0", "start is on unknown terrain (robot 1:")
+    planner_msg = make_planner("astar", default_geometry()).plan(
+        load_tasks(path).map, load_tasks(path).tasks[0], 5.0).message
+    assert planner_msg.startswith("start on unknown terrain (robot 1:") \
+        and "collision" not in planner_msg, planner_msg
 
 
 def test_unknown_planner(tmp_path, capsys):

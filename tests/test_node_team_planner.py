@@ -223,3 +223,33 @@ def test_a_missing_model_is_reported_and_astar_plans_instead(ros_master, geom, m
             client.cancel_all_goals()
         team.stop()
         ros_master.stop_node(proc)
+
+
+def test_diagnostics_describe_the_map_and_warn_when_it_is_mostly_unknown(ros_master, geom):
+    ns = "/t_planner_mapdiag"
+    pub = rospy.Publisher(ns + "/elevation_map", grid_map_class(), queue_size=1, latch=True)
+    diags = []
+    sub = rospy.Subscriber("/diagnostics", DiagnosticArray, lambda m: diags.extend(
+        s for s in m.status if s.name == "team_planner" and s.hardware_id == "team"
+        and any(v.key == "map_cells" for v in s.values)))
+    proc = start_planner(ros_master, ns, map_topic=ns + "/elevation_map")
+    try:
+        h = np.zeros((80, 100), np.float32)
+        h[:, 20:] = np.nan                               # 20 of 100 columns known
+        sparse = ElevationMap(h, 0.1, (0.05, 0.05))
+        pub.publish(elevation_map_to_grid_map(sparse))
+        wait_for(lambda: any("mostly unknown" in s.message for s in diags), 20.0,
+                 "a WARN for the mostly unknown map")
+        st = [s for s in diags if "mostly unknown" in s.message][-1]
+        values = {v.key: v.value for v in st.values}
+        assert st.level == DiagnosticStatus.WARN and "20.0 %" in st.message
+        assert values["map_cells"] == "100 x 80" and values["map_known"] == "20.0 %"
+        assert values["map_resolution_m"] == "0.100" and float(values["map_age_s"]) >= 0.0
+        del diags[:]
+        pub.publish(elevation_map_to_grid_map(flat_map()))
+        wait_for(lambda: any({v.key: v.value for v in s.values}.get("map_known") == "100.0 %"
+                             for s in diags), 20.0, "the full map described")
+        assert all("mostly unknown" not in s.message for s in diags[-1:])
+    finally:
+        sub.unregister()
+        ros_master.stop_node(proc)

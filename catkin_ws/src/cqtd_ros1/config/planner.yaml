@@ -43,3 +43,7 @@ worker_nice: 0
 # s past a call's time budget before the worker is killed and the plan reported failed (a fresh
 # worker loads the model in the background); default 1.0, range (0, 30].
 kill_grace: 1.0
+# Share of the map's cells that must be known (not NaN) for the diagnostics to say OK: a map
+# mostly unknown is used (unknown cells are obstacles to every plan) but WARNs, with its share;
+# default 0.5, range [0, 1].
+map_min_known: 0.5

@@ -55,7 +55,7 @@ def cmd_plan(args) -> int:
     from cqtd.io.plan_file import write_plan_file
     from cqtd.io.task_file import load_tasks
     from cqtd.planning.registry import make_planner
-    from cqtd.team.constraints import describe, evaluate_states
+    from cqtd.team.constraints import describe_start, evaluate_states
     from cqtd.team.kinematics import closed_chain_robots
     import numpy as np
 
@@ -72,8 +72,9 @@ def cmd_plan(args) -> int:
                                  np.array([task.start[2]]))
         bad = int(evaluate_states(ts.map, geom, xy, np.array([task.start_headings])).violations[0])
         if bad:
-            raise CliError("%s: task %d: the start is in collision (%s)"
-                           % (args.tasks, task.index, describe(bad)))
+            raise CliError("%s: task %d: the start is %s" % (
+                args.tasks, task.index, describe_start(ts.map, geom, xy[0],
+                                                       np.array(task.start_headings), bad)))
     results = []
     for task in tqdm(ts.tasks, desc="plan %s" % args.planner, unit="task",
                      disable=len(ts.tasks) < 2):

@@ -30,7 +30,7 @@ from cqtd.planning.cspace import FORMATION_OFFSET, LatticeCSpace, build_cspace
 from cqtd.planning.lattice_search import (LatticeProblem, SearchExhausted, SearchTimeout,
                                          SearchWorkspace, lattice_astar)
 from cqtd.planning.lattice_search import goal_distances as lattice_goal_distances
-from cqtd.team.constraints import check_segments, describe, evaluate_states
+from cqtd.team.constraints import check_segments, describe_start, evaluate_states
 from cqtd.team.kinematics import closed_chain_robots, mounts_from_payload
 from cqtd.team.timing import parametrise, segment_min_times
 from cqtd.terrain.elevation_map import ElevationMap
@@ -125,7 +125,8 @@ class AStarPlanner:
         start_yaw = np.array([task.start_headings], dtype=np.float64)
         first = evaluate_states(emap, geom, start_xy, start_yaw)
         if first.violations[0]:
-            raise PlanningFailure("start in collision: %s" % describe(int(first.violations[0])))
+            raise PlanningFailure("start %s" % describe_start(emap, geom, start_xy[0], start_yaw[0],
+                                                             int(first.violations[0])))
         if not emap.contains(task.goal[0], task.goal[1]):
             raise PlanningFailure("goal (%.2f, %.2f) is off the map" % task.goal[:2])
         cs = self.cspace(emap)

@@ -58,7 +58,7 @@ from cqtd.config import StrictModel
 from cqtd.io.atomic import replacing, write_text_atomic
 from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan, PlanResult, PlanningFailure, timed_plan
-from cqtd.team.constraints import (check_segments, describe, evaluate_states,
+from cqtd.team.constraints import (check_segments, describe_start, evaluate_states,
                                    interpolate_segments)
 from cqtd.team.kinematics import closed_chain_robots
 from cqtd.team.timing import parametrise, segment_min_times
@@ -521,7 +521,8 @@ class DQNPlanner:
         yaw0 = np.array([task.start_headings], dtype=np.float64)
         first = evaluate_states(emap, geom, xy, yaw0)
         if first.violations[0]:
-            raise PlanningFailure("start in collision: %s" % describe(int(first.violations[0])))
+            raise PlanningFailure("start %s" % describe_start(emap, geom, xy[0], yaw0[0],
+                                                             int(first.violations[0])))
         side = task.start[2] + 0.5 * math.pi
         # The side-by-side heading (facing either way) nearest robot 1's start heading.
         d = float(angle_diff(side, yaw0[0, 0]))

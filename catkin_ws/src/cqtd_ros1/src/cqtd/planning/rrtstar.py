@@ -41,7 +41,7 @@ from cqtd.config import StrictModel
 from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan, PlanResult, PlanningFailure, timed_plan
 from cqtd.planning.cspace import FORMATION_OFFSET
-from cqtd.team.constraints import check_segments, describe, evaluate_states
+from cqtd.team.constraints import check_segments, describe_start, evaluate_states
 from cqtd.team.kinematics import closed_chain_robots
 from cqtd.team.timing import parametrise, segment_min_times
 from cqtd.terrain.elevation_map import ElevationMap
@@ -236,7 +236,8 @@ class _Tree:
         xy = self.robots(start)
         first = evaluate_states(emap, geom, xy, self.root_yaw[None])
         if first.violations[0]:
-            raise PlanningFailure("start in collision: %s" % describe(int(first.violations[0])))
+            raise PlanningFailure("start %s" % describe_start(emap, geom, xy[0], self.root_yaw,
+                                                             int(first.violations[0])))
         self._add(start[0], _NO_LAYER, xy[0], -1, 0.0)
         # Join the exact start to each formation by turning both robots onto its line.
         for m in (0, 1):

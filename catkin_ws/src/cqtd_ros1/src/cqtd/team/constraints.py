@@ -65,6 +65,37 @@ def describe(mask: int) -> str:
     return ", ".join(v.name.lower() for v in Violation if mask & (1 << v))
 
 
+def describe_start(emap: ElevationMap, geom: TeamGeometry, robots_xy: np.ndarray,
+                   robot_yaw: np.ndarray, mask: int) -> str:
+    """Why a start state (robots_xy [2, 2], robot_yaw [2]) breaks the rules in ``mask``, naming
+    unknown terrain as such: a robot whose footprint touches unknown (NaN) cells or leaves the
+    map is not "in collision", the map does not know what is under it. "on unknown terrain
+    (...)" or "in collision: <rules>"."""
+    unknown, hits = [], []
+    for i in range(2):
+        if not mask & (1 << (Violation.ROBOT_1_TERRAIN + i)):
+            continue
+        half_l = 0.5 * float(geom.footprint_length[i])
+        heights, _, inside, leaves = emap.cells_in_rectangles(
+            np.array([robots_xy[i, 0]]), np.array([robots_xy[i, 1]]),
+            np.array([robot_yaw[i]]), np.array([-half_l]), np.array([half_l]),
+            0.5 * float(geom.footprint_width[i]))
+        h = heights[0][inside[0]]
+        n = int(np.sum(~np.isfinite(h)))
+        if n or leaves[0]:
+            unknown.append("robot %d: %d of the %d cells under its footprint unknown%s" % (
+                i + 1, n, h.size, ", it reaches off the map" if leaves[0] else ""))
+        else:
+            hits.append(Violation(Violation.ROBOT_1_TERRAIN + i).name.lower())
+    rest = mask & ~((1 << Violation.ROBOT_1_TERRAIN) | (1 << Violation.ROBOT_2_TERRAIN))
+    if rest:
+        hits.append(describe(rest))
+    if unknown:
+        return "on unknown terrain (%s)%s" % ("; ".join(unknown), "; also: " + ", ".join(hits)
+                                              if hits else "")
+    return "in collision: " + ", ".join(hits)
+
+
 def evaluate_states(emap: ElevationMap, geom: TeamGeometry, robots_xy: np.ndarray,
                     robot_yaw: np.ndarray) -> StateCheck:
     """Apply SPEC section 2 to N team states.

@@ -12,7 +12,7 @@ the diffusion planner's process with SIGSEGV inside ``torch.autograd.grad``).
 """
 
 from dataclasses import dataclass
-from typing import Optional, Sequence, Tuple
+from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -87,6 +87,21 @@ class ElevationMap:
     def shape(self) -> Tuple[int, int]:
         """(ny, nx)."""
         return self.elevation.shape  # type: ignore[return-value]
+
+    def summary(self) -> Dict[str, float]:
+        """What the map is, for diagnostics: cells (nx, ny), resolution (m), size (m), origin
+        (m), the share of cells known (not NaN), and the known heights' range (m)."""
+        ny, nx = self.shape
+        known = np.isfinite(self.elevation)
+        out = {"nx": nx, "ny": ny, "resolution_m": float(self.resolution),
+               "size_x_m": nx * float(self.resolution), "size_y_m": ny * float(self.resolution),
+               "origin_x_m": float(self.origin[0]), "origin_y_m": float(self.origin[1]),
+               "known_fraction": float(known.mean()) if known.size else 0.0,
+               "min_height_m": float("nan"), "max_height_m": float("nan")}
+        if known.any():
+            out["min_height_m"] = float(np.min(self.elevation[known]))
+            out["max_height_m"] = float(np.max(self.elevation[known]))
+        return out
 
     @property
     def extent(self) -> Tuple[float, float, float, float]:
