@@ -4,6 +4,7 @@
 #   2. .venv from the system interpreter (/usr/bin/python3), seeing the system site-packages (rospy)
 #   3. Python requirements and the core package `cqtd` (editable) into .venv
 #   4. the catkin workspace, built with the venv's interpreter
+#   5. the planner's numba-compiled loops, compiled into numba's cache
 # Steps 3 and 4 leave stamp files under .venv/ keyed on a hash of their inputs; a re-run skips them.
 set -euo pipefail
 
@@ -103,4 +104,11 @@ else
   fi
   stamp_write catkin "$ws_hash"
 fi
+
+# --- 5. compiled loops ------------------------------------------------------------------------
+# numba compiles the planner's loops on first use and caches them beside the sources (seconds
+# when cold, a fraction of one after): compile them here, so no node or test pays that inside
+# a deadline after an update.
+log "numba: compiling the planner's loops (cached)"
+"$PY" -c "from cqtd.planning.astar import warm_up_kernels; warm_up_kernels()"
 log "done"
