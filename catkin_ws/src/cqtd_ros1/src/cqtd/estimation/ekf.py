@@ -156,6 +156,20 @@ class Measurement:
         return y
 
 
+@dataclass(frozen=True, eq=False)
+class _Layout:
+    """Which of a message's axes a sensor fuses, and their per-axis settings (cached)."""
+
+    fused: List[int]                      # positions within the message's axes
+    all_fused: bool
+    ix: Tuple[np.ndarray, np.ndarray]     # np.ix_(fused, fused)
+    floor: np.ndarray                     # [k] variance floors of the fused axes
+    overrides: List[Tuple[int, float]]    # (position within fused, variance)
+    index: Tuple[int, ...]                # state indices
+    angles: Tuple[int, ...]               # positions within fused with wrapped residuals
+    per_axis: bool
+
+
 @dataclass(eq=False)
 class _Entry:
     """A measurement in the history, with the state and covariance after it and which of its
@@ -202,6 +216,46 @@ def floored(cov: np.ndarray, floor: Sequence[float]) -> np.ndarray:
     return c + np.diag(lift)
 
 
+def _small_inverse(s: np.ndarray) -> np.ndarray:
+    """The inverse of a symmetric positive definite matrix of size 1 to 3 in closed form (the
+    adjugate): no LAPACK call, which on OpenBLAS wakes a worker thread that then spins."""
+    n = len(s)
+    if n == 1:
+        return np.array([[1.0 / s[0, 0]]])
+    if n == 2:
+        a, b, d = s[0, 0], s[0, 1], s[1, 1]
+        return np.array([[d, -b], [-b, a]]) / (a * d - b * b)
+    if n == 3:
+        adj = np.array([
+            [s[1, 1] * s[2, 2] - s[1, 2] * s[2, 1], s[0, 2] * s[2, 1] - s[0, 1] * s[2, 2],
+             s[0, 1] * s[1, 2] - s[0, 2] * s[1, 1]],
+            [s[1, 2] * s[2, 0] - s[1, 0] * s[2, 2], s[0, 0] * s[2, 2] - s[0, 2] * s[2, 0],
+             s[0, 2] * s[1, 0] - s[0, 0] * s[1, 2]],
+            [s[1, 0] * s[2, 1] - s[1, 1] * s[2, 0], s[0, 1] * s[2, 0] - s[0, 0] * s[2, 1],
+             s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]]])
+        return adj / (s[0, 0] * adj[0, 0] + s[0, 1] * adj[1, 0] + s[0, 2] * adj[2, 0])
+    return np.linalg.inv(s)
+
+
+def _positive_definite(r: np.ndarray) -> bool:
+    """Sylvester's criterion for sizes 1 to 3 (every leading minor > 0), else a Cholesky."""
+    n = len(r)
+    if n > 3:
+        try:
+            np.linalg.cholesky(r)
+        except np.linalg.LinAlgError:
+            return False
+        return True
+    minors = [r[0, 0]]
+    if n >= 2:
+        minors.append(r[0, 0] * r[1, 1] - r[0, 1] * r[1, 0])
+    if n == 3:
+        minors.append(r[0, 0] * (r[1, 1] * r[2, 2] - r[1, 2] * r[2, 1])
+                      - r[0, 1] * (r[1, 0] * r[2, 2] - r[1, 2] * r[2, 0])
+                      + r[0, 2] * (r[1, 0] * r[2, 1] - r[1, 1] * r[2, 0]))
+    return all(m > 0.0 for m in minors)
+
+
 def _gate_thresholds(probability: float) -> Dict[int, float]:
     """Chi-square gate thresholds per dof (1..3); probability 1 disables gating."""
     if probability >= 1.0:
@@ -231,6 +285,7 @@ class PoseFilter:
         self._absolute = False      # an absolute pose initialised, anchored or was fused
         self._pending: List[Tuple[float, float]] = []   # gyro samples waiting for odometry
         self._odom_prev: Optional[Tuple[float, Tuple[float, ...]]] = None  # differential
+        self._layouts: Dict[Tuple[Sensor, Tuple[str, ...]], _Layout] = {}
         self._bias = 0.0            # rad/s, the gyro's learnt yaw-rate bias
         self._bias_samples = 0
         self._bias_stamp: Optional[float] = None
@@ -440,27 +495,55 @@ class PoseFilter:
             last = stats.last_accepted_stamp
             stats.last_accepted_stamp = meas.stamp if last is None else max(last, meas.stamp)
 
+    def _layout(self, sensor: Sensor, axes: Tuple[str, ...]) -> "_Layout":
+        """The fused part of a message with these axes (cached: the config is fixed)."""
+        key = (sensor, axes)
+        lay = self._layouts.get(key)
+        if lay is None:
+            c = self._sensor_cfg[sensor]
+            fused = [i for i, a in enumerate(axes) if a in c.fuse]
+            names = [axes[i] for i in fused]
+            lay = _Layout(
+                fused=fused, all_fused=len(fused) == len(axes),
+                ix=np.ix_(fused, fused),
+                floor=np.array([c.variance_floor[a] for a in names]),
+                overrides=[(j, c.variance_override[a]) for j, a in enumerate(names)
+                           if a in c.variance_override],
+                index=tuple(AXIS_STATE[a] for a in names),
+                angles=tuple(j for j, a in enumerate(names) if a in ANGLE_AXES),
+                per_axis=c.gating == "axis")
+            self._layouts[key] = lay
+        return lay
+
     def _measurement(self, sensor: Sensor, stamp: float, axes: Tuple[str, ...],
                      z: Sequence[float], cov: np.ndarray, now: Optional[float],
                      start: Optional[Tuple[float, ...]]
                      ) -> Tuple[Optional[Outcome], Optional[Measurement]]:
         """The measurement of the fused axes, or the outcome that stops it."""
-        c = self._sensor_cfg[sensor]
         zv = np.asarray(z, dtype=np.float64).reshape(-1)
         rv = np.asarray(cov, dtype=np.float64)
         k = len(axes)
         if zv.shape != (k,) or rv.shape != (k, k):
             return Outcome.INVALID, None
-        fused = [i for i, a in enumerate(axes) if a in c.fuse]
-        initialises = self._base is None and (sensor is Sensor.POSE or start is not None)
-        if not fused and not initialises:
-            return Outcome.EMPTY, None
-        # Every value that is used (the fused axes, and all of a pose that initialises) and its
-        # covariance must be finite.
-        used = list(range(k)) if self._base is None and sensor is Sensor.POSE else fused
-        if not (math.isfinite(stamp) and np.isfinite(zv[used]).all()
-                and np.isfinite(rv[np.ix_(used, used)]).all()):
+        if self._base is None and sensor is Sensor.POSE:
+            # Initialises with all of x, y, yaw (then the fused ones are what counts).
+            lay = self._layout(sensor, axes)
+            sel: List[int] = list(range(k))
+            floor = np.array([self._sensor_cfg[sensor].variance_floor[a] for a in axes])
+            initialises = True
+        else:
+            lay = self._layout(sensor, axes)
+            sel = lay.fused
+            floor = lay.floor
+            initialises = self._base is None and start is not None
+            if not sel and not initialises:
+                return Outcome.EMPTY, None
+        # Every value that is used and its covariance must be finite.
+        if not math.isfinite(stamp):
             return Outcome.INVALID, None
+        if not (np.isfinite(zv).all() and np.isfinite(rv).all()):
+            if not (np.isfinite(zv[sel]).all() and np.isfinite(rv[np.ix_(sel, sel)]).all()):
+                return Outcome.INVALID, None
         if start is not None and not all(math.isfinite(v) for v in start):
             return Outcome.INVALID, None
         if now is not None and stamp > now + self.cfg.future_tolerance:
@@ -472,33 +555,27 @@ class PoseFilter:
                 return Outcome.LATE, None
         if self._base is None and not initialises:
             return Outcome.UNINITIALISED, None
-        sel = used
-        r = rv[np.ix_(sel, sel)].copy()
-        for j, i in enumerate(sel):
-            over = c.variance_override.get(axes[i])
-            if over is not None:
+        if sensor is Sensor.POSE and self._base is None:
+            r = rv.copy()
+        elif not sel:          # odometry starting the filter without fusing any of its axes
+            return None, Measurement(sensor, float(stamp), np.zeros(0), np.zeros((0, 0)), ())
+        else:
+            r = rv.copy() if lay.all_fused else rv[lay.ix]
+            for j, over in lay.overrides:
                 r[j, :] = 0.0
                 r[:, j] = 0.0
                 r[j, j] = over
-        r = floored(r, [c.variance_floor[axes[i]] for i in sel])
-        try:
-            np.linalg.cholesky(r)
-        except np.linalg.LinAlgError:
+        r = floored(r, floor)
+        if not _positive_definite(r):
             return Outcome.INVALID, None
-        if self._base is None and sensor is Sensor.POSE:
-            # Initialises with all of x, y, yaw; then the fused ones are what counts.
+        if sensor is Sensor.POSE and self._base is None:
             return None, Measurement(sensor, float(stamp), zv.copy(), r,
                                      tuple(AXIS_STATE[a] for a in axes),
                                      (axes.index("yaw"),))
-        if not fused:          # odometry starting the filter without fusing any of its axes
-            return None, Measurement(sensor, float(stamp), np.zeros(0), np.zeros((0, 0)), ())
-        names = [axes[i] for i in sel]
         anchor = (sensor is Sensor.POSE and self.cfg.pose.anchor and self._base is not None
                   and not self._absolute)
-        return None, Measurement(
-            sensor, float(stamp), zv[sel].copy(), r, tuple(AXIS_STATE[a] for a in names),
-            tuple(j for j, a in enumerate(names) if a in ANGLE_AXES),
-            per_axis=c.gating == "axis", anchor=anchor)
+        return None, Measurement(sensor, float(stamp), zv[sel] if not lay.all_fused else zv.copy(),
+                                 r, lay.index, lay.angles, per_axis=lay.per_axis, anchor=anchor)
 
     def _initialise(self, stamp: float, pose: np.ndarray, pose_cov: np.ndarray,
                     absolute: bool) -> None:
@@ -515,9 +592,12 @@ class PoseFilter:
     def _insert(self, meas: Measurement) -> Tuple[Tuple[bool, ...], bool]:
         """Apply ``meas`` at its place in the history, re-applying the later ones:
         (which of its axes were applied, whether it arrived late)."""
-        stamps = [e.meas.stamp for e in self._history]
-        i = bisect.bisect_right(stamps, meas.stamp)
-        late = i < len(self._history)
+        h = self._history
+        if not h or meas.stamp >= h[-1].meas.stamp:
+            i = len(h)                     # in order: the common case
+        else:
+            i = bisect.bisect_right([e.meas.stamp for e in h], meas.stamp)
+        late = i < len(h)
         if i == 0:
             t, x, p = self._base  # type: ignore[misc]
         else:
@@ -573,24 +653,24 @@ class PoseFilter:
             p[np.ix_(idx, idx)] = meas.r
             return x, p, (True,) * k
         y = meas.residual(x[idx])
-        s = p[np.ix_(idx, idx)] + meas.r
         gate = self._gate[meas.sensor]
         if meas.per_axis:
-            keep = [bool(y[j] * y[j] <= gate[1] * s[j, j]) for j in range(k)]
+            s_diag = p[idx, idx] + np.diag(meas.r)
+            keep = (y * y <= gate[1] * s_diag).tolist()
         else:
-            d2 = float(y @ np.linalg.solve(s, y))
+            d2 = float(y @ _small_inverse(p[np.ix_(idx, idx)] + meas.r) @ y)
             keep = [bool(d2 <= gate[k])] * k
         if not any(keep):
             return x, p, tuple(keep)
-        sel = [j for j in range(k) if keep[j]]
-        h = np.zeros((len(sel), DIM))
-        h[np.arange(len(sel)), [idx[j] for j in sel]] = 1.0
-        r = meas.r[np.ix_(sel, sel)]
-        ys = y[sel]
-        ss = h @ p @ h.T + r
-        gain = np.linalg.solve(ss, h @ p).T            # P H^T S^-1 (S symmetric)
+        if all(keep):
+            sel_idx, r, ys = idx, meas.r, y
+        else:
+            sel = [j for j in range(k) if keep[j]]
+            sel_idx, r, ys = [idx[j] for j in sel], meas.r[np.ix_(sel, sel)], y[sel]
+        pht = p[:, sel_idx]                                  # P H^T, [7, m]
+        s = pht[sel_idx, :] + r                              # H P H^T + R
+        gain = pht @ _small_inverse(s)                       # P H^T S^-1
         xn = x + gain @ ys
         xn[State.YAW] = wrap_angle(xn[State.YAW])
-        a = np.eye(DIM) - gain @ h
-        pn = a @ p @ a.T + gain @ r @ gain.T          # Joseph form
+        pn = p - gain @ pht.T                                # (I - K H) P
         return xn, 0.5 * (pn + pn.T), tuple(keep)

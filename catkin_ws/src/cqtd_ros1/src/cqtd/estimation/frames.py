@@ -35,7 +35,8 @@ class Transform:
 
     @classmethod
     def identity(cls) -> "Transform":
-        return cls(np.eye(3), np.zeros(3))
+        """The identity (a shared instance: the readings' fast path)."""
+        return IDENTITY
 
     @classmethod
     def from_quaternion(cls, q: Sequence[float],
@@ -46,8 +47,13 @@ class Transform:
 
     @property
     def is_identity(self) -> bool:
+        if self is IDENTITY:
+            return True
         return bool(np.allclose(self.rotation, np.eye(3), atol=1e-12)
                     and np.allclose(self.translation, 0.0, atol=1e-12))
+
+
+IDENTITY = Transform(np.eye(3), np.zeros(3))
 
 
 def rotation_from_quaternion(q: Sequence[float]) -> np.ndarray:
@@ -66,6 +72,12 @@ def rotation_from_quaternion(q: Sequence[float]) -> np.ndarray:
 def yaw_of(rotation: np.ndarray) -> float:
     """Heading (rad) of a rotation matrix: the angle of its x axis projected on the xy plane."""
     return math.atan2(float(rotation[1, 0]), float(rotation[0, 0]))
+
+
+def _measured_var(cov: Sequence[float], i: int) -> float:
+    """Element i of a row-major covariance (flat or square), 0 when it marks "not measured"."""
+    v = float(np.asarray(cov, dtype=np.float64).reshape(-1)[i])
+    return 0.0 if v >= UNMEASURED else v
 
 
 def _measured(cov: np.ndarray, n: int) -> np.ndarray:
@@ -106,6 +118,11 @@ def imu_in_base(angular_velocity: Sequence[float], angular_velocity_cov: np.ndar
     variance is ``orientation_cov[2, 2]`` (taken about the world's z axis). Raises ValueError for
     an orientation that is not a rotation.
     """
+    if transform is IDENTITY and orientation is None:      # the common case, cheaply
+        ax = float(linear_acceleration[0])
+        return ImuInBase(float(angular_velocity[2]),
+                         _measured_var(angular_velocity_cov, 8), ax,
+                         _measured_var(linear_acceleration_cov, 0), None, 0.0)
     r = transform.rotation
     w_b = r @ np.asarray(angular_velocity, dtype=np.float64).reshape(3)
     cw = r @ _measured(angular_velocity_cov, 3) @ r.T
@@ -132,6 +149,11 @@ def twist_in_base(linear: Sequence[float], angular: Sequence[float], cov: np.nda
 
     ``cov`` is the [6, 6] covariance over (v_x, v_y, v_z, w_x, w_y, w_z) in the sensor frame.
     """
+    if transform is IDENTITY:                              # the common case, cheaply
+        c = _measured(cov, 6)
+        idx = (0, 1, 5)
+        return ((float(linear[0]), float(linear[1]), float(angular[2])),
+                c[np.ix_(idx, idx)].copy())
     r, t = transform.rotation, transform.translation
     m = np.zeros((6, 6))
     m[:3, :3] = r
