@@ -275,3 +275,19 @@ def test_latch_from_outside_needs_clear(geom):
     assert s.level == SafetyLevel.STOP and s.latched and "restarted" in " ".join(s.reasons)
     assert m.clear(0.1)[0]
     assert Feed(m)(0.2, side_by_side()).level == SafetyLevel.OK
+
+
+def test_operator_stop_latches_adds_to_a_latched_one_and_clears(geom):
+    m = PayloadMonitor(TIGHT, geom)
+    feed = Feed(m)
+    assert feed(0.0, side_by_side()).level == SafetyLevel.OK
+    m.operator_stop(0.05, "operator STOP (/team/stop)")
+    s = feed(0.1, side_by_side())
+    assert s.level == SafetyLevel.STOP and s.latched and "operator STOP" in " ".join(s.reasons)
+    m.operator_stop(0.12, "operator STOP (/team/stop)")     # pressed twice: one reason
+    m.operator_stop(0.13, "operator STOP (keyboard)")
+    s = feed(0.15, side_by_side())
+    assert " ".join(s.reasons).count("operator STOP (/team/stop)") == 1
+    assert "keyboard" in " ".join(s.reasons)
+    assert m.clear(0.15)[0]
+    assert feed(0.2, side_by_side()).level == SafetyLevel.OK

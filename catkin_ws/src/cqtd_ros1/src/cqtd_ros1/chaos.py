@@ -266,6 +266,33 @@ def run_teleop_no_deadman(t: Trial):
     return checks, m
 
 
+def run_operator_stop(t: Trial):
+    """The operator's e-stop (/team/stop) mid-transport: the coupled STOP, both robots zeroed,
+    the goal ended with the reason; clear_stop releases it."""
+    import rospy
+    from std_srvs.srv import Trigger
+
+    t.start()
+    rospy.wait_for_service("/team/stop", 10.0)
+    stop = rospy.ServiceProxy("/team/stop", Trigger)
+    t.transport()
+    t_fault = t.event("/team/stop called")
+    stop()
+    t.observe(t_fault, 4.0, 8.0, until=t.goal_ended)
+    m = t.measure(t_fault)
+    checks = stop_checks(m, ["operator"])
+    checks += [zero_check(m), error_check(m), goal_ended_check(m), crash_check(m)]
+    res = rospy.ServiceProxy("/team/clear_stop", Trigger)()
+    t_clear = time.time()
+    t.wait(lambda: bool(t.samples("/team/safety", t_clear + 0.2)), 3.0)
+    after = t.samples("/team/safety", t_clear + 0.2)
+    level = after[0][2] if after else None
+    checks.append(Check("clear_stop", res.success and level in (0, 1), "clear_stop answered %s "
+                        "%r; level after: %s" % (res.success, res.message, level),
+                        "releases it, team not STOP after"))
+    return checks, m
+
+
 def run_kill_trial_logger(t: Trial):
     """SIGKILL the trial logger mid-transport: logging lost is a WARN, not a STOP; its recorder
     stops with it (the bag closed and readable); the respawned logger records split 2 and the
@@ -597,6 +624,9 @@ def _cases() -> List[Case]:
         Case("map_big_unreachable", "in_line", "valid 2000 x 2000 map, then a goal walled in "
              "(budget 4 s)", "planning ends <= budget + 1 s, ABORTED with the reason, "
              "/team/progress no pause > 0.15 s, no SIGKILL at shutdown", run_map_big_unreachable),
+        Case("operator_stop", "in_line", "the operator's e-stop: /team/stop mid-transport",
+             "coupled STOP naming the operator; " + ALL_TARGETS + "; clear_stop releases it",
+             run_operator_stop),
         Case("kill_trial_logger", "side_by_side", "SIGKILL trial_logger_node mid-transport",
              "no STOP, the team moves on; the recorder stops with it (bag readable); a WARN "
              "names the lost logging; respawned, it records split 2 and the gap",

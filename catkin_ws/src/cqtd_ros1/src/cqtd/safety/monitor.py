@@ -368,6 +368,15 @@ class PayloadMonitor:
         self._latch_reasons = [reason]
         self._latched_at = now
 
+    def operator_stop(self, now: float, reason: str = "operator STOP") -> None:
+        """An operator's e-stop: a latched STOP with ``reason`` (added to the reasons of one
+        already latched), released by ``clear`` like any other."""
+        if self._latched:
+            if reason not in self._latch_reasons:
+                self._latch_reasons = list(self._latch_reasons) + [reason]
+            return
+        self.latch(now, reason)
+
     def clear(self, now: float) -> Tuple[bool, str]:
         """Release a latched STOP if its cause is gone; (success, message) for the operator.
 
