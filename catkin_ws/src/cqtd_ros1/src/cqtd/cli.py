@@ -271,6 +271,15 @@ def cmd_calibrate(args) -> int:
     return calibrate_main(args.calibrate_args, calibration_dir=args.calibration)
 
 
+def cmd_preflight(args) -> int:
+    """The ROS side's preflight (cqtd_ros1.preflight), in its own interpreter: the core stays
+    ROS-free."""
+    import subprocess
+
+    return subprocess.call([sys.executable, "-m", "cqtd_ros1.preflight"]
+                           + list(args.preflight_args))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cqtd", description=__doc__.split("\n")[0])
     p.add_argument("--calibration", default=DEFAULT_CALIBRATION_DIR,
@@ -382,6 +391,12 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("calibrate_args", nargs=argparse.REMAINDER,
                     help="RUN.bag --robot NAME [--measured TOPIC] [--out FILE]")
     ca.set_defaults(func=cmd_calibrate)
+    pf = sub.add_parser("preflight", help="is the running graph ready for a field trial? "
+                                          "(topics, clocks, calibration, model, TF, map, "
+                                          "e-stop; cqtd preflight -- -h)", add_help=False)
+    pf.add_argument("preflight_args", nargs=argparse.REMAINDER,
+                    help="[--robots go1_a go1_b] [--window 3] [--no-estop] [--json FILE]")
+    pf.set_defaults(func=cmd_preflight)
     return p
 
 
@@ -399,6 +414,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         args.train_args = extra + list(args.train_args)
     elif args.command == "calibrate":
         args.calibrate_args = extra + list(args.calibrate_args)
+    elif args.command == "preflight":
+        args.preflight_args = extra + list(args.preflight_args)
     elif extra:
         parser.error("unrecognized arguments: %s" % " ".join(extra))
     try:

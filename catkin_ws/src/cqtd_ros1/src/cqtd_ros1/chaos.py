@@ -293,6 +293,48 @@ def run_operator_stop(t: Trial):
     return checks, m
 
 
+def run_preflight(t: Trial):
+    """Preflight on the standing sim graph: every check passes and it exits 0 (the e-stop
+    exercised and cleared); asked about a robot that is not there, it fails and exits 1."""
+    t.start()
+    env = dict(t.env)
+    runs = {}
+    for name, extra in (("team", []), ("missing robot", ["--robots", "go1_a", "go1_x",
+                                                           "--no-estop"])):
+        out = subprocess.run([sys.executable, "-m", "cqtd_ros1.preflight", "--json",
+                              os.path.join(t.workdir, "preflight_%d.json" % len(runs))] + extra,
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             universal_newlines=True, timeout=120)
+        runs[name] = out
+        t.event("preflight (%s): rc %d" % (name, out.returncode))
+        with open(os.path.join(t.workdir, "preflight_%s.txt" % name.replace(" ", "_")),
+                  "w") as f:
+            f.write(out.stdout)
+    launched = subprocess.run(["roslaunch", "cqtd_ros1", "preflight.launch", "robots:=go1_a"],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              universal_newlines=True, timeout=120)
+    with open(os.path.join(t.workdir, "preflight_launch.txt"), "w") as f:
+        f.write(launched.stdout)
+    summary = next((ln for ln in launched.stdout.splitlines() if "checks," in ln), "")
+    t.event("preflight.launch robots:=go1_a: %s" % (summary or "no summary"))
+    ok, bad = runs["team"], runs["missing robot"]
+    failed = [ln for ln in ok.stdout.splitlines() if ln.startswith("FAIL")]
+    m = {"preflight": ok.stdout.splitlines()[-40:], "log": t.crashes()}
+    checks = [
+        Check("all pass", ok.returncode == 0 and not failed and "e-stop cleared" in ok.stdout,
+              "rc %d; %s" % (ok.returncode, "; ".join(failed)[:400] or "no FAIL line"),
+              "exit 0, every check PASS, the e-stop exercised and cleared"),
+        Check("missing robot", bad.returncode == 1 and "FAIL  rate /go1_x/odom/raw" in bad.stdout,
+              "rc %d; %s" % (bad.returncode, next((ln for ln in bad.stdout.splitlines()
+                                                   if "go1_x" in ln), "no go1_x line")),
+              "exit 1, its topics FAIL"),
+        Check("launch", "preflight: " in summary and "PASS  rate /go1_a/odom/raw" in
+              launched.stdout, summary or launched.stdout[-300:],
+              "preflight.launch runs it for one robot"),
+        crash_check(m)]
+    return checks, m
+
+
 def run_kill_trial_logger(t: Trial):
     """SIGKILL the trial logger mid-transport: logging lost is a WARN, not a STOP; its recorder
     stops with it (the bag closed and readable); the respawned logger records split 2 and the
@@ -627,6 +669,9 @@ def _cases() -> List[Case]:
         Case("operator_stop", "in_line", "the operator's e-stop: /team/stop mid-transport",
              "coupled STOP naming the operator; " + ALL_TARGETS + "; clear_stop releases it",
              run_operator_stop),
+        Case("preflight", "side_by_side", "cqtd preflight on the standing graph, then asked "
+             "about a robot that is not there", "every check passes, exit 0 (e-stop exercised "
+             "and cleared); the missing robot's topics FAIL, exit 1", run_preflight),
         Case("kill_trial_logger", "side_by_side", "SIGKILL trial_logger_node mid-transport",
              "no STOP, the team moves on; the recorder stops with it (bag readable); a WARN "
              "names the lost logging; respawned, it records split 2 and the gap",
