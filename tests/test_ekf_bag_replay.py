@@ -17,6 +17,7 @@ integrated); with it (the default) see the table.
 import os
 import re
 import subprocess
+import time
 from typing import Callable, Dict, List, NamedTuple, Tuple
 
 import pytest
@@ -43,11 +44,12 @@ class Case(NamedTuple):
     check: Callable[[Dict[str, str], List[Tuple[int, str]]], None]   # (last values, statuses)
     position_tolerance: float = 0.01       # fraction of the distance travelled
     yaw_tolerance: float = 3.0             # deg
+    plays: int = 1                         # rosbag play runs, one after the other
 
 
 def _said(statuses, level, text):
-    """Some diagnostics status at ``level`` mentioned ``text``."""
-    return any(lv == level and text in msg for lv, msg in statuses)
+    """Some diagnostics status at ``level`` or above mentioned ``text``."""
+    return any(lv >= level and text in msg for lv, msg in statuses)
 
 
 def _check_slip(d, st):
@@ -72,6 +74,11 @@ def _check_spikes(d, st):
 def _check_pose(d, st):
     assert d["absolute pose"] == "True" and int(d["pose accepted"]) > 80
     assert int(d["pose gated"]) >= 4
+
+
+def _check_clock_jump(d, st):
+    assert d["clock jumps back"] == "1" and _said(st, 1, "clock jumped back")
+    assert d["initialised"] == "True"
 
 
 def _check_late(d, st):
@@ -116,6 +123,11 @@ CASES = {
         "every IMU message 0.15 s late; every 10th odometry message after the next",
         "inserted at their stamps and replayed (none dropped as late); final <= 1 %, 3 deg",
         _check_late),
+    "clock_jump": Case(
+        BagCase("clock_jump", QUIET_ODOM, commands=CURVE),
+        "the bag played twice: the clock jumps back 17 s",
+        "the filter restarts (WARN clock jumped back), its timers live on; the second run's "
+        "final <= 1 %, 3 deg", _check_clock_jump, plays=2),
 }
 ROWS: List[Tuple[str, str, str, str]] = []
 
@@ -162,12 +174,14 @@ def test_bag_replay(ros_master, tmp_path, case):
         proc = ros_master.start_node("cqtd_ros1", "pose_ekf_node", NODE, ns,
                                      remaps={"sensors/odom": "odom/raw", "sensors/imu": "imu/data"})
         wait_for(lambda: _subscribed([ns + "/" + t for t in topics]), 15.0, "the EKF subscribed")
-        play = subprocess.Popen(["rosbag", "play", "--clock", "-d", "0.3", "-q", bag]
-                                + ["/go1_a/%s:=%s/%s" % (t, ns, t) for t in
-                                   topics + ["ground_truth"]],
-                                env=ros_master.env, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.STDOUT)
-        assert play.wait(truth.duration * 3 + 30) == 0, "rosbag play failed"
+        for _ in range(spec.plays):
+            started = time.monotonic()
+            play = subprocess.Popen(["rosbag", "play", "--clock", "-d", "0.3", "-q", bag]
+                                    + ["/go1_a/%s:=%s/%s" % (t, ns, t) for t in
+                                       topics + ["ground_truth"]],
+                                    env=ros_master.env, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.STDOUT)
+            assert play.wait(truth.duration * 3 + 30) == 0, "rosbag play failed"
         wait_for(lambda: filtered.last is not None, 5.0, "odometry/filtered")
     finally:
         if play is not None and play.poll() is None:
@@ -179,7 +193,10 @@ def test_bag_replay(ros_master, tmp_path, case):
         filtered.sub.unregister()
         diag.sub.unregister()
     last = filtered.last
-    assert last.header.stamp.to_sec() >= 100.0 + truth.duration - 0.5    # sim time, to the end
+    # The last run was filtered from its start (after a clock jump too).
+    assert any(m.header.stamp.to_sec() < 100.0 + 5.0 for m in filtered.since(started))
+    assert 100.0 + truth.duration - 0.5 <= last.header.stamp.to_sec() \
+        <= 100.0 + truth.duration + 1.0                                  # sim time, to the end
     p = last.pose.pose
     pos, yaw = final_error(truth, (p.position.x, p.position.y, yaw_from_quaternion(p.orientation)))
     d = diagnostics(diag, ns)

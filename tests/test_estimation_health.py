@@ -76,3 +76,10 @@ def test_a_gap_between_two_reports_is_reported():
     h = judge(CFG, True, False, fresh(), fresh(), age, FUSED, {},
               {Sensor.ODOM: 1.02, Sensor.IMU: 0.02})
     assert h.level is Level.WARN and "odom was stale: a gap of 1.0 s" in h.message
+
+
+def test_adapter_events_are_reported_at_their_level():
+    age = {Sensor.ODOM: 0.02, Sensor.IMU: 0.01, Sensor.POSE: None}
+    h = judge(CFG, True, False, fresh(), fresh(), age, FUSED, {}, None,
+              [(Level.WARN, "clock jumped back 17.0 s: filter restarted")])
+    assert h.level is Level.WARN and h.message == "clock jumped back 17.0 s: filter restarted"

@@ -37,6 +37,10 @@ gated_warn_fraction: 0.5
 # A sensor -> base transform found in TF is reused this long before it is looked up again.
 # s, default 1.0, range (0, 60].
 transform_refresh: 1.0
+# The clock going back by more than this (a bag replayed again, a restarted simulation under
+# use_sim_time) restarts the filter (as from start-up) and is a WARN; the timers survive it.
+# s, default 1.0, range (0, 3600].
+clock_jump_reset: 1.0
 # Variance written for z, roll and pitch (not estimated) in the published 6x6 pose and twist
 # covariances. m^2 / rad^2, default 1000000.0 (1e6), > 0.
 unestimated_variance: 1000000.0

@@ -257,6 +257,10 @@ class PoseEkfNodeConfig(StrictModel):
         default=1.0, gt=0.0, le=60.0,
         description="s a looked-up sensor -> base transform is reused before it is looked up "
                     "again")
+    clock_jump_reset: float = Field(
+        default=1.0, gt=0.0, le=3600.0,
+        description="s: the clock going back by more than this (a bag replayed again, a "
+                    "restarted simulation) restarts the filter")
     unestimated_variance: float = Field(
         default=1.0e6, gt=0.0,
         description="variance written for z, roll, pitch (not estimated) in the 6x6 covariances")

@@ -12,13 +12,14 @@ Rules (``judge``), each reason naming the sensor and, where it applies, the axis
   a source that never spoke is fine, it is optional); IMU or pose messages dropped for a missing
   transform; a fused axis gated in at least ``gated_warn_fraction`` of its messages (at least
   ``MIN_GATED`` of them) over the period;
+- the adapter's events of the period, at their own level (the clock jumping back: WARN);
 - OK otherwise: fusing odometry and IMU, with or without an absolute pose, is the design.
 """
 
 import copy
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Dict, List, Mapping, Optional, Tuple
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 from cqtd.estimation.config import PoseEkfNodeConfig
 from cqtd.estimation.ekf import Sensor, SensorStats
@@ -52,7 +53,8 @@ def judge(cfg: PoseEkfNodeConfig, initialised: bool, has_absolute: bool,
           staleness: Mapping[Sensor, Optional[float]],
           fused: Mapping[Sensor, Tuple[str, ...]],
           missing_frames: Mapping[Sensor, str],
-          worst_staleness: Optional[Mapping[Sensor, Optional[float]]] = None) -> Health:
+          worst_staleness: Optional[Mapping[Sensor, Optional[float]]] = None,
+          events: Sequence[Tuple[Level, str]] = ()) -> Health:
     """The health over the period since ``before`` (see the module docstring).
 
     Args:
@@ -62,8 +64,10 @@ def judge(cfg: PoseEkfNodeConfig, initialised: bool, has_absolute: bool,
         missing_frames: per sensor, the last frame that had no transform to base (if any).
         worst_staleness: per sensor, the largest staleness seen during the period (s; the
             adapter samples it at its output rate); None: only ``staleness`` counts.
+        events: what the adapter saw happen in the period (e.g. the clock jumping back), each
+            with its level.
     """
-    reasons: List[Tuple[Level, str]] = []
+    reasons: List[Tuple[Level, str]] = list(events)
     if not initialised:
         if cfg.filter.initial_pose.source == "absolute":
             reasons.append((Level.ERROR, "waiting for the first absolute pose "
