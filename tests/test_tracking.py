@@ -287,3 +287,35 @@ def test_config_rejects_unknown_keys_missing_robot_index_and_bad_values():
         TrackerConfig.model_validate({"kp": 1.0})
     with pytest.raises(ValidationError):
         TrackerConfig.model_validate({"kp_x": "1.0"})                       # strict types
+
+
+def test_the_gate_judges_its_states_in_order_and_commands_only_while_tracking():
+    """cqtd.tracking.gate: what tracker_node and cqtd.execution both run."""
+    from cqtd.tracking.gate import Progress, TrackerGate
+
+    gate = TrackerGate(0, TrackerConfig(), np.array([0.5, 0.25, 0.5]), pose_timeout=0.3,
+                       progress_timeout=0.3)
+    plan = straight_plan()
+    pose = (float(plan.robots_xy[0, 0, 0]), float(plan.robots_xy[0, 0, 1]), 0.0)
+
+    def prog(**kw):
+        p = dict(plan_id="p", t_ref=1.0, rate=1.0, active=True, done=False, received=10.0)
+        p.update(kw)
+        return Progress(**p)
+
+    cases = [((None, None, None, pose, 10.0), "no plan"),
+             ((None, "p", prog(), pose, 10.0), "bad plan"),
+             ((plan, "p", None, pose, 10.0), "no progress"),
+             ((plan, "p", prog(received=9.0), pose, 10.0), "progress stale"),
+             ((plan, "p", prog(plan_id="q"), pose, 10.0), "plan_id mismatch"),
+             ((plan, "p", prog(done=True), pose, 10.0), "done"),
+             ((plan, "p", prog(active=False), pose, 10.0), "inactive"),
+             ((plan, "p", prog(), pose, 9.5), "pose stale"),
+             ((plan, "p", prog(), pose, 10.0), "tracking")]
+    for (p, pid, pr, ps, received), want in cases:
+        cmd, err, state = gate.compute(10.05, p, pid, pr, ps, received)
+        assert state == want
+        assert (np.abs(cmd).sum() > 0) == (want == "tracking"), want
+        # the error is known whenever the plan and the clock agree
+        assert math.isfinite(err) == (want in ("done", "inactive", "pose stale", "tracking")
+                                      or want == "progress stale"), want

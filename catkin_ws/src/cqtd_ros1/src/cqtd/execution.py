@@ -11,9 +11,9 @@ mock_champ_node     ``cqtd.sim.go1.SimGo1`` per robot (lag, slip, noise,    50 H
 pose_ekf_node       the fused pose, see *Estimator* below                  50 Hz
 team_planner_node   ``cqtd.planning.executive.TransportExecutive``: the     20 Hz
                     team's one ``ProgressClock`` (held on STOP)
-tracker_node        ``cqtd.tracking.controller.BodyFrameTracker`` per       30 Hz
-                    robot on ``reference.sample_plan`` at the extrapolated
-                    ``t_ref``
+tracker_node        ``cqtd.tracking.gate.TrackerGate`` per robot (the       30 Hz
+                    node's own gate and ``BodyFrameTracker`` on
+                    ``reference.sample_plan`` at the extrapolated ``t_ref``)
 payload_monitor     ``cqtd.safety.monitor.PayloadMonitor`` (fused poses,    20 Hz
                     CHAMP health, tracking errors, 3-D with the map)
 cmd_mux_node        ``cqtd.command.mux.CommandMux`` per robot (STOP: zero;  30 Hz
@@ -71,9 +71,9 @@ from cqtd.sim.go1 import SimConfig, SimGo1, SimState
 from cqtd.team.constraints import Violation, describe, evaluate_states
 from cqtd.team.kinematics import closed_chain_robots
 from cqtd.terrain.elevation_map import ElevationMap
-from cqtd.tracking.controller import BodyFrameTracker, TrackerConfig
+from cqtd.tracking.controller import TrackerConfig
+from cqtd.tracking.gate import Progress, TrackerGate
 from cqtd.tracking.progress import ProgressConfig
-from cqtd.tracking.reference import distance_to_reference, extrapolate_t_ref, sample_plan
 
 Pose2 = Tuple[float, float, float]
 
@@ -261,7 +261,8 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
         sims.append(sim)
         estimators.append(_Ekf(cfg.ekf, sim) if cfg.estimator == "ekf"
                           else _Complementary(cfg.pose_gain))
-        trackers.append(BodyFrameTracker(cfg.gains))
+        trackers.append(TrackerGate(i, cfg.gains, limits[i], cfg.pose_timeout,
+                                    cfg.progress_timeout))
         muxes.append(CommandMux(cfg.mux))
         bridges.append(CommandBridge(cfg.bridge, limits[i], accel[i]))
         healths.append(ChampHealth(cfg.bridge.champ_timeout, cfg.bridge.require_imu))
@@ -329,26 +330,14 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
                     finished_at = now
                     end = min(end, now + cfg.settle_s)
 
-        if fire[2]:                                    # both trackers
-            t_ref = None
-            ref = None
-            if progress is not None:
-                t_ref = extrapolate_t_ref(progress[0], progress[1], progress[3], now,
-                                          cfg.progress_timeout)
-                ref = sample_plan(plan, progress[0] if t_ref is None else t_ref,
-                                  cfg.gains.feed_forward_preview * max(0.0, progress[1]))
+        if fire[2]:                                    # both trackers (tracker_node's gate)
+            # the planner node's /team/progress: active unless done (no teleop here)
+            prog = None if progress is None else Progress(
+                "plan", progress[0], progress[1], not progress[2], progress[2], progress[3])
             for i in range(2):
-                pose = fused[i]
-                pose_ok = pose is not None and now - fused_at[i] <= cfg.pose_timeout  # type: ignore
-                if ref is not None and pose is not None:
-                    track_err[i] = (distance_to_reference(ref, i, pose[0], pose[1]), now)
-                if ref is None or t_ref is None or progress[2] or not pose_ok:  # type: ignore
-                    trackers[i].reset()
-                    cmd = np.zeros(3)
-                else:
-                    cmd = trackers[i].update(now, ref.xy[i], ref.yaw[i],
-                                             ref.velocity[i] * max(0.0, progress[1]),  # type: ignore
-                                             pose, limits[i])
+                cmd, err, _ = trackers[i].compute(now, plan, "plan", prog, fused[i], fused_at[i])
+                if math.isfinite(err):
+                    track_err[i] = (err, now)
                 muxes[i].offer("auto", now, cmd)
 
         if fire[3]:                                    # payload monitor
