@@ -180,3 +180,21 @@ def test_robot_name_disagrees_with_team(calib_dir):
 
 def test_calibration_error_is_a_value_error():
     assert issubclass(CalibrationError, ValueError)
+
+
+def test_team_robot_is_the_one_way_a_node_finds_its_robot(tmp_path):
+    import shutil
+
+    from cqtd.calibration import CalibrationError, team_robot
+
+    a, b = team_robot("", "go1_a"), team_robot("", "go1_b")
+    assert (a.index, b.index) == (0, 1) and a.calibration.name == "go1_a"
+    with pytest.raises(CalibrationError, match="not in the team"):
+        team_robot("", "go1_c")
+    # the order of team.yaml makes robot 1: swapped, go1_b is robot 1
+    for f in os.listdir(DEFAULT_CALIBRATION_DIR):
+        shutil.copy(os.path.join(DEFAULT_CALIBRATION_DIR, f), tmp_path / f)
+    team = (tmp_path / "team.yaml").read_text().replace("robots: [go1_a, go1_b]",
+                                                        "robots: [go1_b, go1_a]")
+    (tmp_path / "team.yaml").write_text(team)
+    assert team_robot(str(tmp_path), "go1_b").index == 0

@@ -97,9 +97,11 @@ class Team:
         assert all(is_zero(m) for m in self.cmd.since(first + 0.05))
 
 
-def start_tracker(ros_master, root, ns_leaf="go1_a", robot_index=0, **overrides):
+def start_tracker(ros_master, root, ns_leaf="go1_a", **overrides):
+    """The tracker in <root>/<ns_leaf>: it is the robot its namespace names (robot 1 or 2 by
+    team.yaml)."""
     ns = root + "/" + ns_leaf
-    params = dict(yaml.safe_load(TRACKER_YAML.read_text()), robot_index=robot_index, **overrides)
+    params = dict(yaml.safe_load(TRACKER_YAML.read_text()), **overrides)
     set_private_params(ns + "/tracker_node", params)
     proc = ros_master.start_node("cqtd_ros1", "tracker_node", "tracker_node", ns,
                                  remaps={"/team/plan": root + "/team/plan",
@@ -203,8 +205,9 @@ def test_zero_on_shutdown(ros_master):
 
 
 def test_robot_two_tracks_its_own_part(ros_master):
-    """robot_index 1 in go1_b follows robot 2's reference (1.2 m to the left of robot 1's)."""
-    ns, proc = start_tracker(ros_master, "/t_track_b", ns_leaf="go1_b", robot_index=1)
+    """The tracker in go1_b is robot 2 (team.yaml) and follows robot 2's reference (1.2 m to
+    the left of robot 1's)."""
+    ns, proc = start_tracker(ros_master, "/t_track_b", ns_leaf="go1_b")
     team = Team("/t_track_b", ns)
     team.pose = (0.0, 0.9, 0.0)                       # 0.3 m right of robot 2's start
     try:

@@ -270,19 +270,19 @@ def test_tracker_rejects_non_finite_input():
 # ---- config ------------------------------------------------------------------------------------
 def test_tracker_yaml_parses_and_matches_the_model_defaults():
     data = yaml.safe_load(TRACKER_YAML.read_text())
-    cfg = TrackerNodeConfig.model_validate(dict(data, robot_index=1))
-    assert cfg.robot_index == 1 and cfg.rate >= 20.0
+    cfg = TrackerNodeConfig.model_validate(data)
+    assert cfg.robot == "" and cfg.calibration_dir == "" and cfg.rate >= 20.0
     assert cfg.gains == TrackerConfig()          # the YAML ships the documented defaults
-    assert cfg == TrackerNodeConfig(robot_index=1)
+    assert cfg == TrackerNodeConfig()
 
 
-def test_config_rejects_unknown_keys_missing_robot_index_and_bad_values():
+def test_config_rejects_unknown_keys_and_bad_values():
     with pytest.raises(ValidationError):
-        TrackerNodeConfig.model_validate({})                                # robot_index required
+        TrackerNodeConfig.model_validate({"robot_index": 0})      # gone: team.yaml says which
     with pytest.raises(ValidationError):
-        TrackerNodeConfig.model_validate({"robot_index": 0, "rate": 10.0})  # below 20 Hz
+        TrackerNodeConfig.model_validate({"rate": 10.0})          # below 20 Hz
     with pytest.raises(ValidationError):
-        TrackerNodeConfig.model_validate({"robot_index": 2})
+        TrackerNodeConfig.model_validate({"calibration_file": "x.yaml"})   # one path only
     with pytest.raises(ValidationError):
         TrackerConfig.model_validate({"kp": 1.0})
     with pytest.raises(ValidationError):

@@ -3,13 +3,15 @@
 # by cqtd.tracking.controller.TrackerNodeConfig: an unknown key, a wrong type or an out-of-range
 # value stops the node at start-up with the key's name. Units are SI (m, s, rad).
 #
-# robot_index is NOT set here: it is required and set per robot by the launch file
-# (0 = robot 1 = go1_a, 1 = robot 2 = go1_b); no default, so a robot never tracks the other's part.
-# Velocity limits are not set here either: they come from the robot's calibration file.
+# Which part of the plan the robot tracks (robot 1 or 2) is its place in team.yaml's robots
+# list; its velocity limits come from its calibration file. Both are found the one way every
+# node finds them (cqtd.calibration.team_robot): <calibration_dir>/<robot>.yaml.
 
-# Robot calibration YAML (velocity limits). "" = the repository's calibration/<ns>.yaml, <ns> being
-# the last component of the node's namespace. Default "".
-calibration_file: ""
+# The robot's name; "" = the last component of the node's namespace. Default "".
+robot: ""
+# Calibration folder (team.yaml and <robot>.yaml); "" = the repository's calibration/. The
+# launch files set it. Default "".
+calibration_dir: ""
 
 # Command rate of cmd_vel/auto, Hz. Default 30.0, range [20, 200].
 rate: 30.0

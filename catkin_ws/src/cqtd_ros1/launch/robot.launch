@@ -2,8 +2,8 @@
   <!-- One robot laptop: CHAMP bridge, pose EKF, tracker and command mux for one Go1, in its
        namespace. CHAMP itself (or, with mock:=true, the simulated Go1) provides the robot side
        of SPEC 7. Multi-machine use: see the README ("Running on the robots"). -->
-  <arg name="robot" default="go1_a"/>             <!-- namespace; calibration/<robot>.yaml -->
-  <arg name="robot_index" default="0"/>           <!-- 0 = robot 1, 1 = robot 2 of the team -->
+  <!-- namespace and calibration/<robot>.yaml; robot 1 or 2 by its place in team.yaml -->
+  <arg name="robot" default="go1_a"/>
   <arg name="calibration_dir" default="$(find cqtd_ros1)/../../../calibration"/>
   <arg name="mock" default="false"/>              <!-- true: run mock_champ_node as the robot -->
   <arg name="task_file" default=""/>              <!-- mock: SPEC 3 file (start pose and terrain) -->
@@ -50,8 +50,8 @@
     <node pkg="cqtd_ros1" type="tracker_node" name="tracker" output="log"
           respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/tracker.yaml" command="load"/>
-      <param name="robot_index" value="$(arg robot_index)"/>
-      <param name="calibration_file" value="$(arg calibration_dir)/$(arg robot).yaml"/>
+      <param name="robot" value="$(arg robot)"/>
+      <param name="calibration_dir" value="$(arg calibration_dir)"/>
     </node>
     <node pkg="cqtd_ros1" type="cmd_mux_node" name="cmd_mux" output="log"
           respawn="true" respawn_delay="1">
@@ -61,7 +61,6 @@
           output="log">
       <rosparam file="$(find go1_champ_bridge)/config/mock.yaml" command="load"/>
       <param name="robot" value="$(arg robot)"/>
-      <param name="robot_index" value="$(arg robot_index)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
       <param name="start_from_task" value="$(arg task_file)"/>
       <param name="map_file" value="$(arg task_file)"/>

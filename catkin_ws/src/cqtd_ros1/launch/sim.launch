@@ -30,7 +30,6 @@
   <param if="$(arg map_from_topic)" name="team/team_planner/map_file" value=""/>
   <include file="$(find cqtd_ros1)/launch/robot.launch">
     <arg name="robot" value="go1_a"/>
-    <arg name="robot_index" value="0"/>
     <arg name="calibration_dir" value="$(arg calibration_dir)"/>
     <arg name="mock" value="true"/>
     <arg name="task_file" value="$(arg task_file)"/>
@@ -40,7 +39,6 @@
   </include>
   <include file="$(find cqtd_ros1)/launch/robot.launch">
     <arg name="robot" value="go1_b"/>
-    <arg name="robot_index" value="1"/>
     <arg name="calibration_dir" value="$(arg calibration_dir)"/>
     <arg name="mock" value="true"/>
     <arg name="task_file" value="$(arg task_file)"/>

@@ -23,8 +23,9 @@ start_yaw: 0.0
 start_from_task: ""
 # Task in start_from_task; default 0, range [0, number of tasks).
 task_index: 0
-# 0 = robot 1, 1 = robot 2 of that task; default 0.
-robot_index: 0
+# 0 = robot 1, 1 = robot 2 of that task; -1 (default) = the robot's place in team.yaml's
+# robots list (robot 1 is the first), the one way every node knows which robot it is.
+robot_index: -1
 
 # A task file whose map gives the robot's height z (bilinear); '' (default) = the
 # start_from_task file's map if set, else flat ground (z = 0).

@@ -158,6 +158,33 @@ def load_team_config(path: str) -> TeamConfig:
     return _parse(TeamConfig, path)
 
 
+@dataclass(frozen=True)
+class TeamRobot:
+    """One robot of the team: its index (0: robot 1, 1: robot 2), name and calibration."""
+
+    index: int
+    name: str
+    calibration: RobotCalibration
+    calibration_dir: str
+
+
+def team_robot(calibration_dir: str, robot: str) -> TeamRobot:
+    """The one way every node finds its robot: ``<calibration_dir>/<robot>.yaml``, and its
+    index from the order of ``team.yaml``'s ``robots`` ('' = the shipped folder). A robot the
+    team does not list is a ``CalibrationError``."""
+    folder = calibration_dir or DEFAULT_CALIBRATION_DIR
+    team = load_team_config(os.path.join(folder, "team.yaml"))
+    if robot not in team.robots:
+        raise CalibrationError("%s: robot %r is not in the team (robots: %s)"
+                               % (os.path.join(folder, "team.yaml"), robot, team.robots))
+    path = os.path.join(folder, robot + ".yaml")
+    cal = load_robot_calibration(path)
+    if cal.name != robot:
+        raise CalibrationError("%s: key 'name': is %r but team.yaml lists it as %r"
+                               % (path, cal.name, robot))
+    return TeamRobot(team.robots.index(robot), robot, cal, folder)
+
+
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class TeamGeometry:
     """Everything the team model needs, as plain numbers (SI units).

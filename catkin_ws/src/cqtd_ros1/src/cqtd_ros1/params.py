@@ -53,6 +53,15 @@ def load_config(model: Type[M]) -> M:
     return parse_config(model, private_params(), rospy.get_name())
 
 
+def this_robot(calibration_dir: str = "", robot: str = ""):
+    """The robot a per-robot node serves (``cqtd.calibration.team_robot``): its name ('' = the
+    last part of the node's namespace), index in the team and calibration."""
+    from cqtd.calibration import team_robot
+
+    name = robot or rospy.get_namespace().strip("/").split("/")[-1]
+    return team_robot(calibration_dir, name)
+
+
 def robot_namespace(name: str) -> str:
     """A robot's namespace for a team-level node: absolute names stay, relative names resolve
     beside the node's own namespace (``/team`` -> ``/go1_a``; ``/t1/team`` -> ``/t1/go1_a``),

@@ -10,7 +10,8 @@ import rosgraph.names
 import rospy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from cqtd.calibration import DEFAULT_CALIBRATION_DIR, RobotCalibration, load_robot_calibration
+from cqtd.calibration import RobotCalibration
+from cqtd_ros1.params import this_robot
 
 
 def namespace_frame(name: str, configured: str = "") -> str:
@@ -22,10 +23,9 @@ def namespace_frame(name: str, configured: str = "") -> str:
 
 
 def robot_calibration(calibration_dir: str, robot: str) -> RobotCalibration:
-    """``<calibration_dir>/<robot>.yaml``; '' = the shipped folder / the namespace's last part."""
-    folder = calibration_dir or DEFAULT_CALIBRATION_DIR
-    name = robot or rospy.get_namespace().strip("/").split("/")[-1]
-    return load_robot_calibration(os.path.join(folder, name + ".yaml"))
+    """``<calibration_dir>/<robot>.yaml`` of a robot team.yaml lists; '' = the shipped folder /
+    the namespace's last part (cqtd_ros1.params.this_robot)."""
+    return this_robot(calibration_dir, robot).calibration
 
 
 def parent_namespace() -> str:

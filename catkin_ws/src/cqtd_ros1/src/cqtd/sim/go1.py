@@ -421,7 +421,8 @@ class MockChampConfig(StrictModel):
     start_from_task: str = Field("", description="SPEC 3 task file to take the start from; '' = "
                                                  "use start_x/y/yaw")
     task_index: int = Field(0, ge=0, description="task in start_from_task")
-    robot_index: int = Field(0, ge=0, le=1, description="0: robot 1, 1: robot 2 of that task")
+    robot_index: int = Field(-1, ge=-1, le=1, description="0: robot 1, 1: robot 2 of that task; "
+                             "-1 = the robot's place in team.yaml (robot)")
     map_file: str = Field("", description="task file whose map gives heights; '' = the "
                                           "start_from_task file's map, else flat z = 0")
     calibration_dir: str = Field("", description="calibration folder; '' = the shipped one")

@@ -57,11 +57,11 @@ class TrackerConfig(StrictModel):
 
 
 class TrackerNodeConfig(StrictModel):
-    """tracker_node's private params (config/tracker.yaml; robot_index is set per robot)."""
+    """tracker_node's private params (config/tracker.yaml; the launch sets robot and folder)."""
 
-    robot_index: int = Field(ge=0, le=1, description="0 = robot 1 (go1_a), 1 = robot 2 (go1_b)")
-    calibration_file: str = Field("", description="robot calibration YAML; '' = the repository's "
-                                                  "calibration/<namespace>.yaml")
+    robot: str = Field("", description="the robot (<robot>.yaml, listed in team.yaml, whose "
+                                       "order makes it robot 1 or 2); '' = the namespace")
+    calibration_dir: str = Field("", description="calibration folder; '' = the repository's")
     rate: float = Field(30.0, ge=20.0, le=200.0, description="Hz, command rate")
     progress_timeout: float = Field(0.3, gt=0.0, le=2.0,
                                     description="s, /team/progress older than this stops the robot")
