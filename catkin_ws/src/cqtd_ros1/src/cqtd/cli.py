@@ -29,8 +29,15 @@ def cmd_terrain(args) -> int:
     from cqtd.terrain.generator import SCENARIOS, TerrainConfig, generate_tasks
     from cqtd.io.task_file import save_tasks
 
+    from cqtd.terrain.families import FAMILIES, generate_family_tasks
+
     if args.scenario and args.scenario not in SCENARIOS:
         raise CliError("unknown scenario %r (one of %s)" % (args.scenario, ", ".join(SCENARIOS)))
+    if args.family and args.family not in FAMILIES:
+        raise CliError("unknown terrain family %r (one of %s)" % (args.family,
+                                                                  ", ".join(FAMILIES)))
+    if args.family and args.scenario:
+        raise CliError("--family and --scenario exclude each other (a family sets its scenario)")
     cfg = TerrainConfig(size_m=args.size, resolution=args.resolution)
     geom = _geometry(args)
     seeds = range(args.seed, args.seed + args.maps)
@@ -40,8 +47,11 @@ def cmd_terrain(args) -> int:
             path = args.out
         else:
             path = os.path.join(args.out, "map_%d.npz" % seed)
-        emap, tasks = generate_tasks(seed, cfg, args.tasks, scenario=args.scenario or None,
-                                     geometry=geom)
+        if args.family:
+            emap, tasks, _ = generate_family_tasks(args.family, seed, args.tasks, cfg, geom)
+        else:
+            emap, tasks = generate_tasks(seed, cfg, args.tasks, scenario=args.scenario or None,
+                                         geometry=geom)
         save_tasks(path, emap, tasks)
         paths.append(path)
     for p in paths if len(paths) <= 5 else paths[:1] + ["... (%d files)" % len(paths)]:
@@ -296,6 +306,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resolution", type=float, default=0.1, help="m per cell")
     t.add_argument("--scenario", default="", help="force a scenario: straddle, alley, "
                                                    "straddle+alley, open")
+    t.add_argument("--family", default="",
+                   help="a terrain family (cqtd.terrain.families.FAMILIES: alleys, "
+                        "blocks_along, blocks_across, tall_blocks, rough, ramps, unknown, "
+                        "resolution, far_origin, goal_yaw, long_goal, combined); it draws its "
+                        "own sizes and resolution over --size/--resolution")
     t.set_defaults(func=cmd_terrain)
 
     pl = sub.add_parser("plan", help="plan every task of a task file")

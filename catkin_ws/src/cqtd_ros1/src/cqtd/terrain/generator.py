@@ -14,6 +14,11 @@ only low obstacle a side-by-side team can straddle; one across the path would ha
 stepped over by both robots. ``"straddle+alley"`` has one of each, 2-3 m apart; ``"open"``
 none. Every map gets rocks, ramps (<= 10 deg) and small unknown (NaN) patches, kept away from
 the gates. Tasks start on one side of every barrier and end on the other.
+
+Maps may be non-square (``size_y_m``). Terrain families (``cqtd.terrain.families``) add their
+own terrain through ``TerrainFeatures`` (drawn from their own random stream) and bands of the
+travel axis that tasks cross; with none, every map and task is what it was before they existed
+(``tests/test_terrain_families.py`` holds fingerprints of maps from before).
 """
 
 import math
@@ -55,7 +60,8 @@ class TerrainConfig:
     the bound each range must respect.
     """
 
-    size_m: float = 16.0                     # m, map side (square map)
+    size_m: float = 16.0                     # m, map side along x (and y when size_y_m is None)
+    size_y_m: Optional[float] = None         # m, map side along y; None = size_m (square map)
     resolution: float = 0.1                  # m per cell
     origin: Optional[Tuple[float, float]] = None  # m, centre of cell [0, 0]; None = (res/2, res/2)
     # --- ground
@@ -116,8 +122,12 @@ class TerrainConfig:
             if not (lo <= hi and lo >= 0):
                 raise ValueError("TerrainConfig.%s must be a range 0 <= lo <= hi, got %r"
                                  % (name, getattr(self, name)))
-        if not (self.size_m > 0 and 0 < self.resolution < self.size_m / 4):
-            raise ValueError("TerrainConfig: need size_m > 0 and 0 < resolution < size_m / 4")
+        if self.size_y_m is not None and not self.size_y_m > 0:
+            raise ValueError("TerrainConfig.size_y_m must be positive (or None), got %r"
+                             % (self.size_y_m,))
+        if not (self.size_m > 0 and 0 < self.resolution < min(self.sides) / 4):
+            raise ValueError("TerrainConfig: need size_m > 0 and 0 < resolution < size_m / 4 "
+                             "(and < size_y_m / 4)")
         for label, weight in self.scenario_mix:
             if label not in SCENARIOS or weight < 0:
                 raise ValueError("TerrainConfig.scenario_mix: unknown label %r or negative weight"
@@ -135,9 +145,29 @@ class TerrainConfig:
         return (0.5 * self.resolution, 0.5 * self.resolution)
 
     @property
+    def square(self) -> bool:
+        return self.size_y_m is None
+
+    @property
+    def sides(self) -> Tuple[float, float]:
+        """(x, y) sides of the map, m."""
+        return (float(self.size_m), float(self.size_m if self.size_y_m is None else self.size_y_m))
+
+    @property
     def cells(self) -> int:
-        """Cells per side."""
+        """Cells per side along x."""
         return int(round(self.size_m / self.resolution))
+
+    @property
+    def shape(self) -> Tuple[int, int]:
+        """(ny, nx) cells of the map."""
+        return (int(round(self.sides[1] / self.resolution)), self.cells)
+
+    def uniform_on_map(self, rng: np.random.Generator, inset: float, size) -> np.ndarray:
+        """Offsets (m) uniform over the map's sides less ``2 inset``, ``size`` ending in 2."""
+        if self.square:
+            return rng.uniform(0.0, self.size_m - 2.0 * inset, size=size)
+        return rng.uniform(0.0, np.array(self.sides) - 2.0 * inset, size=size)
 
 
 def _streams(seed: int, n: int) -> List[np.random.Generator]:
@@ -178,14 +208,32 @@ def _plan_barriers(rng: np.random.Generator, config: TerrainConfig, scenario: st
     barriers = []
     for draft, s in zip(drafts, offsets):
         point = center + s * u
-        lo, hi = line_chord(point, v, corner + inset, config.size_m - 2.0 * inset)
+        lo, hi = _chord(config, point, v, corner + inset, -2.0 * inset)
         lat = rng.uniform(lo, hi) if hi > lo else 0.5 * (lo + hi)
         gate = point + lat * v
         barriers.append(replace(draft, offset=float(s), lateral=float(lat),
-                                chord=line_chord(point, v, corner - draft.wall_thickness,
-                                                 config.size_m + 2.0 * draft.wall_thickness),
+                                chord=_chord(config, point, v, corner - draft.wall_thickness,
+                                             2.0 * draft.wall_thickness),
                                 gate_center=(float(gate[0]), float(gate[1]))))
     return tuple(barriers)
+
+
+def _chord(config: TerrainConfig, point: np.ndarray, direction: np.ndarray,
+           corner: np.ndarray, grow: float) -> Tuple[float, float]:
+    """``line_chord`` through the map's rectangle from ``corner`` with each side grown by
+    ``grow`` (m; negative shrinks it)."""
+    if config.square:
+        return line_chord(point, direction, corner, config.size_m + grow)
+    lo, hi = -np.inf, np.inf
+    for k, side in enumerate(config.sides):
+        if abs(direction[k]) < 1e-12:
+            if not corner[k] <= point[k] <= corner[k] + side + grow:
+                return (0.0, -1.0)
+            continue
+        t = sorted(((corner[k] - point[k]) / direction[k],
+                    (corner[k] + side + grow - point[k]) / direction[k]))
+        lo, hi = max(lo, t[0]), min(hi, t[1])
+    return (float(lo), float(hi))
 
 
 def _free_spot(rng: np.random.Generator, keepout: Callable[[np.ndarray, float], bool],
@@ -198,7 +246,7 @@ def _free_spot(rng: np.random.Generator, keepout: Callable[[np.ndarray, float], 
         if near is not None:
             p = near + rng.uniform(-1.0, 1.0, size=2) * config.central_rock_spread_m
         else:
-            p = lo + rng.uniform(0.0, config.size_m, size=2)
+            p = lo + config.uniform_on_map(rng, 0.0, 2)
         if not keepout(p, radius):
             return p
     return None
@@ -208,18 +256,52 @@ def _count(rng: np.random.Generator, r: Tuple[int, int]) -> int:
     return int(rng.integers(r[0], r[1] + 1))
 
 
-def _build(seed: int, config: TerrainConfig, scenario: Optional[str]
-           ) -> Tuple[ElevationMap, ElevationMap, TerrainLayout, np.random.Generator]:
-    """The map, its bare ground (hills, roughness, ramps; no obstacles), its layout, and the
-    (untouched) task stream for ``seed``."""
+class TerrainFeatures:
+    """Terrain a family adds to a map (``cqtd.terrain.families``), drawn at fixed points of the
+    generator's order from the family's own random stream (the map's streams are untouched).
+
+    Positions are given relative to the map's travel axis (``center`` (x, y), m, and ``yaw``,
+    rad: s along it, l to its left). This base class adds nothing.
+    """
+
+    def shape_ground(self, ground: np.ndarray, smooth: np.ndarray, gx: np.ndarray,
+                     gy: np.ndarray, center: np.ndarray, yaw: float) -> List[Obstacle]:
+        """Raise or lower ``ground`` and ``smooth`` [ny, nx] (m) in place (after the clutter
+        ramps, before any obstacle); returns what it placed."""
+        return []
+
+    def place(self, elevation: np.ndarray, ground: np.ndarray, smooth: np.ndarray,
+              gx: np.ndarray, gy: np.ndarray, center: np.ndarray, yaw: float,
+              resolution: float) -> List[Obstacle]:
+        """Draw obstacles into ``elevation`` in place (after the barriers, before the rocks and
+        unknown patches); returns them."""
+        return []
+
+    def keepout(self, p: np.ndarray, radius: float, center: np.ndarray, yaw: float) -> bool:
+        """True where a disc of ``radius`` (m) at ``p`` must not hold rocks or unknown patches."""
+        return False
+
+    def bands(self) -> Tuple[Tuple[float, float], ...]:
+        """(s_lo, s_hi) intervals (m along the travel axis from its centre) every task crosses
+        (start before all of them, goal after, or the other way round), like a barrier."""
+        return ()
+
+
+def _build(seed: int, config: TerrainConfig, scenario: Optional[str],
+           features: Optional[TerrainFeatures] = None
+           ) -> Tuple[ElevationMap, ElevationMap, TerrainLayout, np.random.Generator,
+                      Tuple[Tuple[float, float], ...]]:
+    """The map, its bare ground (hills, roughness, ramps; no obstacles), its layout, the
+    (untouched) task stream for ``seed``, and the travel-axis bands tasks must cross (barriers'
+    and ``features``')."""
     ground_rng, layout_rng, rng, task_rng = _streams(seed, 4)
-    n, res = config.cells, config.resolution
+    shape, res = config.shape, config.resolution
     # Ground: hills + roughness (fractal Perlin noise); ``smooth`` is the hills alone.
     smooth = _u(ground_rng, config.hill_amplitude_m) * fractal_noise(
-        (n, n), config.hill_wavelength_m, res, config.hill_octaves, config.hill_persistence,
+        shape, config.hill_wavelength_m, res, config.hill_octaves, config.hill_persistence,
         ground_rng)
     ground = smooth + config.roughness_amplitude_m * fractal_noise(
-        (n, n), config.roughness_wavelength_m, res, config.roughness_octaves,
+        shape, config.roughness_wavelength_m, res, config.roughness_octaves,
         config.roughness_persistence, ground_rng)
 
     weights = np.array([w for _, w in config.scenario_mix], dtype=np.float64)
@@ -227,15 +309,16 @@ def _build(seed: int, config: TerrainConfig, scenario: Optional[str]
     scenario = drawn if scenario is None else scenario
     if scenario not in SCENARIOS:
         raise ValueError("unknown scenario %r (choose from %s)" % (scenario, ", ".join(SCENARIOS)))
-    center = (np.array(config.grid_origin) + 0.5 * (config.size_m - res)
+    center = (np.array(config.grid_origin) + 0.5 * (np.array(config.sides) - res)
               + layout_rng.uniform(-1.0, 1.0, 2) * config.axis_center_jitter_m)
     yaw = float(layout_rng.uniform(-math.pi, math.pi))
     barriers = _plan_barriers(layout_rng, config, scenario, center, yaw)
-    gx, gy = np.meshgrid(config.grid_origin[0] + res * np.arange(n),
-                         config.grid_origin[1] + res * np.arange(n))
+    gx, gy = np.meshgrid(config.grid_origin[0] + res * np.arange(shape[1]),
+                         config.grid_origin[1] + res * np.arange(shape[0]))
 
     def keepout(p: np.ndarray, radius: float) -> bool:
-        return any(gate_keepout(b, yaw, p, radius + config.gate_keepout_m) for b in barriers)
+        return (any(gate_keepout(b, yaw, p, radius + config.gate_keepout_m) for b in barriers)
+                or (features is not None and features.keepout(p, radius, center, yaw)))
 
     obstacles: List[Obstacle] = []
     for _ in range(_count(rng, config.ramp_count)):          # ramps raise the ground itself
@@ -245,10 +328,14 @@ def _build(seed: int, config: TerrainConfig, scenario: Optional[str]
             obstacles.append(draw_ramp(
                 ground, smooth, gx, gy, p, float(rng.uniform(-math.pi, math.pi)), size,
                 _u(rng, config.ramp_height_m), math.radians(_u(rng, config.ramp_slope_deg))))
+    if features is not None:
+        obstacles.extend(features.shape_ground(ground, smooth, gx, gy, center, yaw))
     elevation = ground.copy()
     for b in barriers:
         obstacles.extend(draw_barrier(elevation, ground, smooth, gx, gy, b, yaw, res,
                                       config.log_step_reach_m, config.log_step_rise_m))
+    if features is not None:
+        obstacles.extend(features.place(elevation, ground, smooth, gx, gy, center, yaw, res))
     for k in range(_count(rng, config.rock_count)):
         radius = _u(rng, config.rock_radius_m)
         near = center if (scenario == "open" and k == 0) else None
@@ -266,12 +353,17 @@ def _build(seed: int, config: TerrainConfig, scenario: Optional[str]
     layout = TerrainLayout(scenario=scenario, travel_yaw=yaw,
                            axis_center=(float(center[0]), float(center[1])),
                            barriers=barriers, obstacles=tuple(obstacles))
+    bands = tuple((b.offset - b.half_band, b.offset + b.half_band) for b in barriers)
+    if features is not None:
+        bands += tuple(features.bands())
     return (ElevationMap(elevation.astype(np.float32), res, config.grid_origin),
-            ElevationMap(ground.astype(np.float32), res, config.grid_origin), layout, task_rng)
+            ElevationMap(ground.astype(np.float32), res, config.grid_origin), layout, task_rng,
+            bands)
 
 
 def generate_terrain(seed: int, config: Optional[TerrainConfig] = None,
-                     scenario: Optional[str] = None
+                     scenario: Optional[str] = None,
+                     features: Optional[TerrainFeatures] = None
                      ) -> Tuple[ElevationMap, str, TerrainLayout]:
     """One random map: ``(map, scenario label, layout)``, deterministic from ``seed``.
 
@@ -280,22 +372,24 @@ def generate_terrain(seed: int, config: Optional[TerrainConfig] = None,
         config: the generator's settings (default ``TerrainConfig()``).
         scenario: force a scenario label (one of ``SCENARIOS``) instead of drawing it from
             ``config.scenario_mix``; the rest of the map is drawn from the seed as usual.
+        features: a terrain family's additions (``TerrainFeatures``; None: none).
     Returns:
         the ``ElevationMap`` (float32 [n, n], m, NaN unknown), the scenario label, and the
         ``TerrainLayout`` describing the travel axis, barriers and every obstacle placed.
     """
-    emap, _, layout, _ = _build(seed, config or TerrainConfig(), scenario)
+    emap, _, layout, _, _ = _build(seed, config or TerrainConfig(), scenario, features)
     return emap, layout.scenario, layout
 
 
 def generate_tasks(seed: int, config: Optional[TerrainConfig] = None, n_tasks: int = 10,
-                   scenario: Optional[str] = None, geometry: Optional[TeamGeometry] = None
+                   scenario: Optional[str] = None, geometry: Optional[TeamGeometry] = None,
+                   features: Optional[TerrainFeatures] = None
                    ) -> Tuple[ElevationMap, List[Task]]:
     """One map (as ``generate_terrain(seed, config, scenario)``) and ``n_tasks`` tasks on it.
 
     Each task's start and goal payload poses are ``start_goal_distance_m`` apart, at least
     ``edge_margin_m`` inside the map, on opposite sides of every barrier, and valid by SPEC
-    section 2 (``evaluate_states``): the start side-by-side (both robots facing psi + pi/2),
+    section 2 (``evaluate_states``; ``features``' bands count as barriers): the start side-by-side (both robots facing psi + pi/2),
     the goal side-by-side or in line; both robots stand on the ground (not on top of a wall,
     log or rock). Tasks carry the map's scenario label. The map does not depend on
     ``n_tasks``, and the tasks for n are the first n of those for any larger count.
@@ -305,10 +399,10 @@ def generate_tasks(seed: int, config: Optional[TerrainConfig] = None, n_tasks: i
     """
     config = config or TerrainConfig()
     geom = geometry or default_geometry()
-    emap, ground, layout, rng = _build(seed, config, scenario)
+    emap, ground, layout, rng, bands = _build(seed, config, scenario, features)
     tasks: List[Task] = []
     for _ in range(config.max_sampling_rounds):
-        for start, goal in _sample_pairs(rng, emap, ground, geom, layout, config):
+        for start, goal in _sample_pairs(rng, emap, ground, geom, layout, config, bands):
             if len(tasks) == n_tasks:
                 return emap, tasks
             tasks.append(Task(start=start, goal=goal, start_headings=default_start_headings(
@@ -322,17 +416,18 @@ def generate_tasks(seed: int, config: Optional[TerrainConfig] = None, n_tasks: i
 
 
 def _sample_pairs(rng: np.random.Generator, emap: ElevationMap, ground: ElevationMap,
-                  geom: TeamGeometry, layout: TerrainLayout, config: TerrainConfig):
-    """One round of candidates; yields valid ((x, y, psi) start, (x, y, psi|nan) goal) pairs."""
+                  geom: TeamGeometry, layout: TerrainLayout, config: TerrainConfig,
+                  bands: Tuple[Tuple[float, float], ...]):
+    """One round of candidates; yields valid ((x, y, psi) start, (x, y, psi|nan) goal) pairs
+    on either side of every band (s_lo, s_hi) of the travel axis."""
     m = config.candidates_per_round
     lo = np.array(config.grid_origin) - 0.5 * config.resolution + config.edge_margin_m
-    span = config.size_m - 2.0 * config.edge_margin_m
-    a = lo + rng.uniform(0.0, span, size=(m, 2))
-    b = lo + rng.uniform(0.0, span, size=(m, 2))
-    if layout.barriers:
+    a = lo + config.uniform_on_map(rng, config.edge_margin_m, (m, 2))
+    b = lo + config.uniform_on_map(rng, config.edge_margin_m, (m, 2))
+    if bands:
         u = np.array([math.cos(layout.travel_yaw), math.sin(layout.travel_yaw)])
-        first = min(bar.offset - bar.half_band for bar in layout.barriers)
-        last = max(bar.offset + bar.half_band for bar in layout.barriers)
+        first = min(band[0] for band in bands)
+        last = max(band[1] for band in bands)
         sa = (a - np.array(layout.axis_center)) @ u
         sb = (b - np.array(layout.axis_center)) @ u
         keep = (sa < first - config.approach_clearance_m) & \
