@@ -13,6 +13,11 @@ With ``workers`` > 1 the maps are shared out to a pool of processes; each builds
 planners (from names or factories), runs its maps' tasks with the planners interleaved, and
 the rows are put back in (map seed, task, planner) order, so the output is the same as with
 one worker apart from the measured times.
+
+With ``families`` (``cqtd benchmark --families``) the maps are those of the families test split
+(``cqtd.terrain.families``: family i's seeds from ``FAMILIES_FIRST_SEED + i *
+FAMILY_SEED_BLOCK``), ``n_maps`` per family, each task labelled with its family, and the
+tables give the success per family.
 """
 
 import csv
@@ -30,7 +35,7 @@ from cqtd.checking.checker import check_plan
 from cqtd.io.task_file import Task
 from cqtd.planning.base import Planner
 from cqtd.terrain.elevation_map import ElevationMap
-from cqtd.terrain.generator import TerrainConfig, generate_tasks
+from cqtd.terrain.generator import TerrainConfig, TerrainGenerationError, generate_tasks
 
 if TYPE_CHECKING:  # the execution stack (estimation, filterpy) loads only when it runs
     from cqtd.execution import ExecutionConfig
@@ -73,6 +78,8 @@ class BenchmarkResult:
     executed: bool = False   # the valid plans were run closed-loop
     execute_planners: Optional[List[str]] = None  # ... of these planners only (None: all)
     settings: Dict[str, Dict[str, Any]] = field(default_factory=dict)  # planner -> settings
+    families: Optional[List[str]] = None   # the terrain families run (None: the plain maps)
+    skipped_maps: List[int] = field(default_factory=list)  # family maps without enough tasks
 
 
 def machine_description() -> str:
@@ -117,6 +124,7 @@ class _Setup:
     execute: bool
     execution: Optional["ExecutionConfig"]
     execute_planners: Optional[Sequence[str]] = None
+    families: bool = False   # the seeds are the families split's (the family from the seed)
 
 
 class _Runner:
@@ -129,8 +137,19 @@ class _Runner:
                           else _build(setup.reference, setup.geom))
 
     def run_map(self, seed: int, progress=None) -> List[Row]:
+        """The rows of one map's tasks; none for a family map whose tasks could not be
+        generated (the generator's start/goal filter found too few)."""
         s = self.setup
-        emap, tasks = generate_tasks(seed, s.config, s.tasks_per_map, geometry=s.geom)
+        if s.families:
+            from cqtd.terrain.families import family_of_test_seed, generate_family_tasks
+
+            try:
+                emap, tasks, _ = generate_family_tasks(family_of_test_seed(seed), seed,
+                                                       s.tasks_per_map, s.config, s.geom)
+            except TerrainGenerationError:
+                return []
+        else:
+            emap, tasks = generate_tasks(seed, s.config, s.tasks_per_map, geometry=s.geom)
         out: List[Row] = []
         for task in tasks:
             rows = [_run_one(p, emap, s.geom, task, s.time_budget_s, seed,
@@ -174,7 +193,8 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
                   config: Optional[TerrainConfig] = None, progress=None, execute: bool = True,
                   execution: Optional["ExecutionConfig"] = None, workers: int = 1,
                   execute_planners: Optional[Sequence[str]] = None,
-                  seed_step: int = 1) -> BenchmarkResult:
+                  seed_step: int = 1, families: Optional[Sequence[str]] = None
+                  ) -> BenchmarkResult:
     """Generate ``n_maps`` x ``tasks_per_map`` tasks on the map seeds ``first_seed``,
     ``first_seed + seed_step``, ... and run every planner on each, interleaved. ``reference``
     (an ``astar``) settles the feasibility of tasks no planner solved, with
@@ -182,7 +202,9 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
     closed-loop (``execution`` settings; the seed from ``execution_seed``), or only those of
     the planners named in ``execute_planners`` when given. ``workers`` > 1:
     a pool of processes, one map at a time each; planners must then be names or picklable
-    factories. ``progress`` (a tqdm-like ``update(n)``) counts tasks.
+    factories. ``progress`` (a tqdm-like ``update(n)``) counts tasks. ``families``: run
+    ``n_maps`` maps of each of these terrain families from the families test split instead
+    (``first_seed`` and ``seed_step`` unused).
 
     Raises:
         UnknownPlannerError: a planner name the registry does not know.
@@ -206,17 +228,28 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
         execution = ExecutionConfig()
     setup = _Setup(list(planners), reference, geom, tasks_per_map, time_budget_s,
                    feasibility_budget_s, config, execute, execution,
-                   None if execute_planners is None else list(execute_planners))
-    seeds = [first_seed + i * seed_step for i in range(n_maps)]
-    result = BenchmarkResult(machine=machine_description(), workers=min(workers, max(n_maps, 1)),
+                   None if execute_planners is None else list(execute_planners),
+                   families=bool(families))
+    if families:
+        from cqtd.terrain.families import family_test_seeds
+
+        seeds = [s for f in families for s in family_test_seeds(f, n_maps)]
+    else:
+        seeds = [first_seed + i * seed_step for i in range(n_maps)]
+    result = BenchmarkResult(machine=machine_description(),
+                             workers=min(workers, max(len(seeds), 1)),
                              executed=execute,
                              execute_planners=setup.execute_planners if execute else None,
                              settings={p.name: dict(p.settings) for p in planners
-                                       if isinstance(p, ConfiguredPlanner) and p.settings})
+                                       if isinstance(p, ConfiguredPlanner) and p.settings},
+                             families=list(families) if families else None)
     if result.workers <= 1:
         runner = _Runner(setup)
         for seed in seeds:
-            result.rows.extend(runner.run_map(seed, progress))
+            rows = runner.run_map(seed, progress)
+            result.rows.extend(rows)
+            if not rows:
+                result.skipped_maps.append(seed)
         return result
     for spec in specs:
         if not isinstance(spec, (str, type)) and isinstance(spec, Planner):
@@ -234,6 +267,8 @@ def run_benchmark(planners: Sequence[PlannerSpec], geom: TeamGeometry, first_see
                 progress.update(len(rows) // max(len(setup.planners), 1))
     for seed in seeds:
         result.rows.extend(by_seed[seed])
+        if not by_seed[seed]:
+            result.skipped_maps.append(seed)
     return result
 
 
@@ -400,7 +435,9 @@ def read_results(out_dir: str) -> Tuple[BenchmarkResult, float, str]:
     result = BenchmarkResult(machine=meta.get("machine", ""), workers=meta.get("workers", 1),
                              executed=bool(meta.get("executed")),
                              execute_planners=meta.get("execute_planners"),
-                             settings=meta.get("settings") or {})
+                             settings=meta.get("settings") or {},
+                             families=meta.get("families"),
+                             skipped_maps=list(meta.get("skipped_maps") or []))
     with open(os.path.join(out_dir, "per_task.csv"), newline="") as f:
         for c in csv.DictReader(f):
             result.rows.append(Row(
@@ -440,7 +477,8 @@ def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict
         json.dump({"machine": result.machine, "workers": result.workers,
                    "executed": result.executed, "execute_planners": result.execute_planners,
                    "command": command, "settings": result.settings, "planners": summary,
-                   "by_source": sources}, f, indent=2)
+                   "by_source": sources, "families": result.families,
+                   "skipped_maps": result.skipped_maps}, f, indent=2)
     workers = ("" if result.workers <= 1 else
                "  \nWorkers: %d processes (planning times measured with that many running)"
                % result.workers)
@@ -474,15 +512,18 @@ def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict
             _num(s["time_p90_s"], "%.3f"), _num(s["path_ratio_of_means_vs_astar"], "%.3f"),
             s["both_solved_with_astar"], _num(100 * s["execution_success_rate_all"], "%.1f%%"),
             s["fallback_count"]))
-    scen = sorted({r.scenario for r in result.rows})
-    lines += ["", "Success by scenario (solved / tasks):", "",
-              "| planner | " + " | ".join(scen) + " |", "|---|" + "---|" * len(scen)]
-    for name in summary:
-        cells = []
-        for sc in scen:
-            rs = [r for r in result.rows if r.planner == name and r.scenario == sc]
-            cells.append("%d / %d" % (sum(r.success for r in rs), len(rs)))
-        lines.append("| %s | %s |" % (name, " | ".join(cells)))
+    if result.families:
+        lines += _family_table(result, summary)
+    else:
+        scen = sorted({r.scenario for r in result.rows})
+        lines += ["", "Success by scenario (solved / tasks):", "",
+                  "| planner | " + " | ".join(scen) + " |", "|---|" + "---|" * len(scen)]
+        for name in summary:
+            cells = []
+            for sc in scen:
+                rs = [r for r in result.rows if r.planner == name and r.scenario == sc]
+                cells.append("%d / %d" % (sum(r.success for r in rs), len(rs)))
+            lines.append("| %s | %s |" % (name, " | ".join(cells)))
     if sources:
         lines += ["", "Valid plans by what produced them (the planner's `info.source`):", "",
                   "| planner | source | plans | planning time median (s) "
@@ -497,6 +538,32 @@ def write_results(out_dir: str, result: BenchmarkResult, summary: Dict[str, Dict
         f.write("\n".join(lines) + "\n")
     _plot_times(os.path.join(out_dir, "planning_time.png"), result)
     _plot_scenarios(os.path.join(out_dir, "success_by_scenario.png"), result)
+
+
+def _family_table(result: BenchmarkResult, summary: Dict[str, Dict[str, float]]
+                  ) -> List[str]:
+    """Per terrain family (a row each): maps, tasks, feasible tasks, and each planner's solved
+    tasks (and share)."""
+    names = list(summary)
+    lines = ["", "Success by terrain family (the families test split; solved / tasks):", "",
+             "| family | maps | tasks | feasible | " + " | ".join(names) + " |",
+             "|---|---|---|---|" + "---|" * len(names)]
+    for fam in result.families or []:
+        rows = [r for r in result.rows if r.scenario == fam]
+        first = [r for r in rows if r.planner == names[0]] if names else []
+        maps = len({r.map_seed for r in first})
+        cells = []
+        for name in names:
+            rs = [r for r in rows if r.planner == name]
+            ok = sum(r.success for r in rs)
+            cells.append("%d / %d (%s)" % (ok, len(rs), _num(100.0 * ok / len(rs), "%.0f%%")
+                                           if rs else "-"))
+        lines.append("| %s | %d | %d | %d | %s |" % (
+            fam, maps, len(first), sum(r.feasible == "yes" for r in first), " | ".join(cells)))
+    if result.skipped_maps:
+        lines += ["", "Family maps skipped (too few valid start/goal pairs generated): %s"
+                  % ", ".join(str(s) for s in result.skipped_maps)]
+    return lines
 
 
 def _pyplot():

@@ -211,14 +211,16 @@ def cmd_benchmark(args) -> int:
     settings = _planner_settings(args.planner_settings, names)
     planners = [ConfiguredPlanner(n, settings[n]) if n in settings else n for n in names]
     execution = None if args.no_execute else ExecutionConfig(calibration_dir=args.calibration)
-    with tqdm(total=args.maps * args.tasks_per_map, desc="benchmark", unit="task") as bar:
+    families = _families(args.families)
+    n_maps = args.maps * (len(families) if families else 1)
+    with tqdm(total=n_maps * args.tasks_per_map, desc="benchmark", unit="task") as bar:
         result = run_benchmark(planners, geom, args.first_seed, args.maps, args.tasks_per_map,
                                args.time_budget, args.feasibility_budget,
                                "astar" if args.feasibility_budget > 0 else None,
                                progress=bar, execute=not args.no_execute, execution=execution,
                                workers=args.workers,
                                execute_planners=_names(args.execute_planners) or None,
-                               seed_step=args.seed_step)
+                               seed_step=args.seed_step, families=families)
     summary = summarise(result, args.time_budget)
     command = "cqtd " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("cqtd") else \
         "cqtd benchmark ..."
@@ -226,6 +228,20 @@ def cmd_benchmark(args) -> int:
     with open(os.path.join(args.out, "table.md")) as f:
         print(f.read())
     return 0
+
+
+def _families(text: str) -> Optional[List[str]]:
+    """``--families``: "all" or comma-separated names -> the families (None: not given)."""
+    from cqtd.terrain.families import FAMILIES
+
+    if not text:
+        return None
+    names = list(FAMILIES) if text.strip() == "all" else _names(text)
+    bad = [n for n in names if n not in FAMILIES]
+    if bad or not names:
+        raise CliError("--families: unknown terrain family %s (one of %s, or all)"
+                       % (", ".join(bad) or "(none)", ", ".join(FAMILIES)))
+    return names
 
 
 def cmd_dataset(args) -> int:
@@ -358,6 +374,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: all)")
     b.add_argument("--no-execute", action="store_true",
                    help="skip the closed-loop execution of the valid plans (SPEC 6)")
+    b.add_argument("--families", default="", metavar="NAMES",
+                   help="'all' or comma-separated terrain families: --maps maps of each from "
+                        "the families test split (seeds from 2,000,000; --first-seed and "
+                        "--seed-step unused), scored family by family in table.md")
     b.add_argument("--report", metavar="DIR", default="",
                    help="plan nothing: summarise the run in DIR again from its per_task.csv "
                         "and rewrite its table, summary and plots")
