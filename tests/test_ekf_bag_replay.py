@@ -18,7 +18,7 @@ import os
 import re
 import subprocess
 import time
-from typing import Callable, Dict, List, NamedTuple, Tuple
+from typing import Callable, Dict, List, NamedTuple, Optional, Tuple
 
 import pytest
 import rosgraph
@@ -45,6 +45,9 @@ class Case(NamedTuple):
     position_tolerance: float = 0.01       # fraction of the distance travelled
     yaw_tolerance: float = 3.0             # deg
     plays: int = 1                         # rosbag play runs, one after the other
+    # (fault start, s of bag time; the diagnostics text that reports it; bound, s): the first
+    # report at or after the start must come within the bound (diagnostics run at 1 Hz).
+    detect: Optional[Tuple[float, str, float]] = None
 
 
 def _said(statuses, level, text):
@@ -93,8 +96,9 @@ CASES = {
                              slip_episode_speed_loss=0.0, slip_episode_odom_yaw_rate=0.5),
                 commands=CURVE),
         "two slip episodes (3.5 s): the leg odometry turns +0.5 rad/s, the robot and gyro do not",
-        "odometry yaw rate gated through the episodes, its forward speed never; WARN gated out; "
-        "final <= 1 %, 3 deg", _check_slip),
+        "odometry yaw rate gated through the episodes, its forward speed never; WARN gated out "
+        "within 2 s; final <= 1 %, 3 deg", _check_slip,
+        detect=(4.0, "odom yaw_rate gated out", 2.0)),
     "rotated_imu": Case(
         BagCase("rotated_imu", QUIET_ODOM, imu_frame="go1_a/imu_link",
                 imu_rpy=(1.5707963, 0.0, 0.5), commands=CURVE),
@@ -103,8 +107,8 @@ CASES = {
     "odom_dropout": Case(
         BagCase("odom_dropout", QUIET_ODOM, commands=CURVE, faults={"odom_gap": (6.0, 7.0)}),
         "no odometry for 1 s mid-curve",
-        "keeps publishing on the IMU and the last twist; WARN odom stale; final <= 1 %, 3 deg",
-        _check_dropout),
+        "keeps publishing on the IMU and the last twist; WARN odom stale within 2 s; final <= 1 %, "
+        "3 deg", _check_dropout, detect=(6.0, "stale", 2.0)),
     "imu_spikes_bias_jump": Case(
         BagCase("imu_spikes_bias_jump", dict(QUIET_ODOM, gyro_bias_jumps=[[9.0, 0.005]]),
                 commands=CURVE, faults={"imu_spikes": (2.0, 3.0)}),
@@ -115,8 +119,9 @@ CASES = {
         BagCase("pose_outliers_jump", QUIET_ODOM, commands=CURVE, pose=True,
                 faults={"pose_outliers": (3.0, 5.0, 7.0, 9.0), "pose_jump": (12.0, 1.0)}),
         "absolute pose at 10 Hz with 4 outliers 3 m off, then the source jumps 1 m at 12 s",
-        "outliers and the jumped source gated (the estimate stays on the truth); final <= 1 %, "
-        "3 deg", _check_pose),
+        "outliers and the jumped source gated (the estimate stays on the truth); WARN gated out "
+        "within 2 s of the jump; final <= 1 %, 3 deg", _check_pose,
+        detect=(12.0, "pose x gated out", 2.0)),
     "delayed_out_of_order": Case(
         BagCase("delayed_out_of_order", QUIET_ODOM, commands=CURVE,
                 faults={"imu_delay": 0.15, "odom_swap_every": 10}),
@@ -203,7 +208,15 @@ def test_bag_replay(ros_master, tmp_path, case):
     name = "%s/%s: pose EKF" % (ns, NODE)
     statuses = [(st.level, st.message) for _, arr in diag.msgs for st in arr.status
                 if st.name == name]
-    measured = ("final %.3f m (%.2f %% of %.1f m), yaw %.2f deg; odom gated yaw_rate %s, vx %s; "
+    latency = ""
+    if spec.detect is not None:
+        t_fault, text, bound = spec.detect
+        stamps = [arr.header.stamp.to_sec() for _, arr in diag.msgs for st in arr.status
+                  if st.name == name and st.level >= 1 and text in st.message
+                  and arr.header.stamp.to_sec() >= 100.0 + t_fault]
+        assert stamps, "no report of %r after %.1f s" % (text, t_fault)
+        latency = "reported %.2f s after the fault; " % (min(stamps) - 100.0 - t_fault)
+    measured = latency + ("final %.3f m (%.2f %% of %.1f m), yaw %.2f deg; odom gated yaw_rate %s, vx %s; "
                 "imu gated %s, no_transform %s, replayed %s; pose accepted %s, gated %s; "
                 "warnings: %s" % (
                     pos, 100 * pos / truth.distance, truth.distance, yaw,
@@ -216,3 +229,5 @@ def test_bag_replay(ros_master, tmp_path, case):
     assert pos <= spec.position_tolerance * truth.distance, (pos, truth.distance)
     assert yaw <= spec.yaw_tolerance
     spec.check(d, statuses)
+    if spec.detect is not None:
+        assert min(stamps) - 100.0 - spec.detect[0] <= spec.detect[2]
