@@ -468,7 +468,11 @@ class PoseFilter:
             if sensor is Sensor.POSE:
                 self._initialise(meas.stamp, meas.z, meas.r, absolute=True)
                 stats.count(Outcome.ACCEPTED)
-                self._note_applied(stats, meas, (True,) * len(meas.index))
+                fuse = self._sensor_cfg[sensor].fuse       # counted: the fused axes
+                for i in meas.index:
+                    if AXES[i] in fuse:
+                        stats.axis_fused[AXES[i]] = stats.axis_fused.get(AXES[i], 0) + 1
+                stats.last_accepted_stamp = meas.stamp
                 return Outcome.ACCEPTED
             assert start is not None
             v = self.cfg.initial_pose.variance
