@@ -255,7 +255,8 @@ def cmd_dataset(args) -> int:
                             tasks_per_map=args.tasks_per_map, horizon=args.horizon,
                             time_budget_s=args.time_budget, maps_per_shard=args.maps_per_shard,
                             expert_margin_m=args.expert_margin,
-                            engine=args.engine,
+                            engine=args.engine, format=args.format,
+                            families=_families(args.families) or [],
                             calibration_dir=(None if os.path.abspath(args.calibration)
                                              == os.path.abspath(DEFAULT_CALIBRATION_DIR)
                                              else os.path.abspath(args.calibration)))
@@ -401,6 +402,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--engine", choices=("local", "ray"), default="local",
                    help="local: multiprocessing; ray: Ray tasks on a local Ray instance or, "
                         "with --ray-address, on that cluster")
+    d.add_argument("--format", choices=("full", "compact"), default="full",
+                   help="full: every array in the shards; compact: map seeds, generator "
+                        "parameters and float16 trajectories, the rest regenerated on reading")
+    d.add_argument("--families", default="", metavar="NAMES",
+                   help="'all' or comma-separated terrain families: map seed s from family "
+                        "number s %% (their count); default: the plain generator")
     d.add_argument("--ray-address", default="",
                    help="address of a running Ray cluster (e.g. 10.0.0.5:6379 or auto); empty:"
                         " start a local Ray instance for this run")

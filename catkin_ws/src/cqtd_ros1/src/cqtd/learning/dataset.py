@@ -26,8 +26,25 @@ key                shape, dtype            meaning
 ``z_ref``          float32 [N]             m, mean terrain height under the robots at the start
 ``map_seed``       int64 [N]               terrain seed (decides the split)
 ``task_index``     int32 [N]               task's index on its map
-``scenario``       str [N]                 the generator's scenario label
+``scenario``       str [N]                 the generator's scenario label (the family's name
+                                           for a family map)
 =================  ======================  ==================================================
+
+Terrain families (``families``, ``cqtd dataset --families``): map seed s is drawn from the
+family ``families[s % len(families)]`` (``cqtd.terrain.families``) instead of the plain
+generator; with none (the default) the maps are the plain generator's.
+
+Formats (``format``, ``cqtd dataset --format``): ``full`` writes the table above into each
+shard. ``compact`` writes only what cannot be regenerated -- per sample ``trajectory`` as
+float16 [N, L, C], ``duration`` float32, ``map_seed`` int32 and ``task_index`` int16 -- and
+per map ``map_seeds`` int64 [M], ``map_families`` str [M] (the family, "" for the plain
+generator), ``map_params`` str [M] (the family's drawn parameters, JSON) and ``map_hashes`` str
+[M] (blake2b-64 of the map's elevation, origin and resolution). The map seed, the family and
+the manifest's config are the generator's whole input, so ``load_shards`` regenerates each map
+and its tasks bit-exactly (checked against the hash), recomputes the other keys exactly as
+``map_samples`` does, and returns the full table: the same arrays as the ``full`` format but for
+``trajectory``, which is the full one rounded to float16 (|error| <= 2^-11 of its magnitude:
+under 8 mm on a 16 m window, 5e-4 on a cos/sin).
 
 The task frame is ``trajectory.LocalFrame``: origin at the start payload centre, x along the
 start payload yaw; so ``trajectory[:, 0]`` is (0, 0, 1, 0, ...) up to the robots' headings.
@@ -74,9 +91,10 @@ from cqtd.io.atomic import replacing, write_text_atomic
 from cqtd.learning.trajectory import (CHANNEL_NAMES, N_CHANNELS, height_window, local_frame,
                                       plan_to_channels, start_reference_z)
 
-#: Map seeds from here up are the held-out test split (the benchmark's default first seed).
 #: Format tag of ``manifest.json``.
 MANIFEST_FORMAT = "cqtd-dataset/1"
+#: Shard layouts (``DatasetConfig.format``).
+FORMATS = ("full", "compact")
 MANIFEST_NAME = "manifest.json"
 SPLITS = ("train", "validation", "test")
 
@@ -119,6 +137,13 @@ class DatasetConfig(StrictModel):
     calibration_dir: Optional[str] = Field(default=None,
                                            description="team calibration folder; None = the "
                                                        "shipped calibration/")
+    families: List[str] = Field(default_factory=list,
+                                description="terrain families (cqtd.terrain.families); map "
+                                            "seed s from families[s % len]; [] = the plain "
+                                            "generator")
+    format: Literal["full", "compact"] = Field(default="full",
+                                               description="shard layout: full arrays, or "
+                                                           "compact (see the module docstring)")
 
     @model_validator(mode="after")
     def _check(self) -> "DatasetConfig":
@@ -130,7 +155,17 @@ class DatasetConfig(StrictModel):
         if self.validation_residue >= self.validation_modulus:
             raise ValueError("validation_residue must be below validation_modulus")
         self.terrain_config()  # unknown keys / bad values fail here, not in a worker
+        from cqtd.terrain.families import FAMILIES
+
+        bad = [f for f in self.families if f not in FAMILIES]
+        if bad:
+            raise ValueError("unknown terrain families %s (choose from %s)"
+                             % (", ".join(bad), ", ".join(FAMILIES)))
         return self
+
+    def family_of(self, seed: int) -> str:
+        """The terrain family of a map seed ("" for the plain generator)."""
+        return self.families[seed % len(self.families)] if self.families else ""
 
     def terrain_config(self):
         """The ``TerrainConfig`` of the maps (its defaults with ``terrain`` overridden)."""
@@ -193,7 +228,7 @@ def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], D
     from cqtd.calibration import DEFAULT_CALIBRATION_DIR, TeamGeometry
     from cqtd.checking.checker import check_plan
     from cqtd.planning.astar import AStarPlanner
-    from cqtd.terrain.generator import TerrainGenerationError, generate_tasks
+    from cqtd.terrain.generator import TerrainGenerationError
 
     t0 = time.perf_counter()
     geom = TeamGeometry.load(cfg.calibration_dir or DEFAULT_CALIBRATION_DIR)
@@ -202,8 +237,9 @@ def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], D
                              "plan_s": 0.0}
     rows: List[Dict[str, Any]] = []
     try:
-        emap, tasks = generate_tasks(seed, cfg.terrain_config(), cfg.tasks_per_map,
-                                     geometry=geom)
+        emap, tasks, params = generate_map(seed, cfg, geom)
+        stats["map_hash"] = map_hash(emap)
+        stats["params"] = params
     except TerrainGenerationError:
         stats["generation_failed"] = True
         tasks = []
@@ -230,25 +266,67 @@ def map_samples(seed: int, cfg: DatasetConfig) -> Tuple[Dict[str, np.ndarray], D
         stats["valid"] += 1
         stats["margin"] += int(n < len(experts) - 1)
         frame = local_frame(task.start, task.goal)
-        z_ref = start_reference_z(emap, geom, frame)
-        goal_local = frame.goal_local
-        rows.append({
-            "height_map": height_window(emap, frame, cfg.window_m, cfg.window_cells,
-                                        cfg.unknown_fill_m, z_ref),
-            "trajectory": plan_to_channels(frame.plan_to_local(res.plan), cfg.horizon),
-            "duration": res.plan.duration,
-            "start": task.start, "start_headings": task.start_headings,
-            "goal": np.nan_to_num(np.asarray(task.goal, dtype=np.float64), nan=0.0),
-            "goal_local": np.nan_to_num(goal_local, nan=0.0),
-            "goal_has_yaw": task.goal_has_yaw, "z_ref": z_ref, "map_seed": seed,
-            "task_index": task.index, "scenario": task.scenario,
-        })
+        rows.append(_sample_row(emap, geom, cfg, seed, task,
+                                plan_to_channels(frame.plan_to_local(res.plan), cfg.horizon),
+                                res.plan.duration))
+    stats["worker_s"] = time.perf_counter() - t0
+    return _stack_rows(cfg, rows), stats
+
+
+def generate_map(seed: int, cfg: DatasetConfig, geom) -> Tuple[Any, List[Any], str]:
+    """The map, tasks and (JSON) family parameters of a map seed, as the dataset makes them:
+    the seed's family (``family_of``) or the plain generator, on ``cfg.terrain_config()``.
+
+    Raises:
+        TerrainGenerationError: too few valid start/goal pairs.
+    """
+    from cqtd.terrain.generator import generate_tasks
+
+    family = cfg.family_of(seed)
+    if family:
+        from cqtd.terrain.families import generate_family_tasks
+
+        emap, tasks, draw = generate_family_tasks(family, seed, cfg.tasks_per_map,
+                                                  cfg.terrain_config(), geom)
+        return emap, tasks, json.dumps(draw.params, sort_keys=True, separators=(",", ":"))
+    emap, tasks = generate_tasks(seed, cfg.terrain_config(), cfg.tasks_per_map, geometry=geom)
+    return emap, tasks, "{}"
+
+
+def map_hash(emap) -> str:
+    """blake2b-64 (hex) of a map's elevation bytes (float32), origin and resolution."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=8)
+    h.update(np.ascontiguousarray(emap.elevation, dtype=np.float32).tobytes())
+    h.update(np.asarray(emap.origin, dtype=np.float64).tobytes())
+    h.update(np.float64(emap.resolution).tobytes())
+    return h.hexdigest()
+
+
+def _sample_row(emap, geom, cfg: DatasetConfig, seed: int, task, trajectory: np.ndarray,
+                duration: float) -> Dict[str, Any]:
+    """One sample's keys (the module docstring's table) from its task and trajectory."""
+    frame = local_frame(task.start, task.goal)
+    z_ref = start_reference_z(emap, geom, frame)
+    return {
+        "height_map": height_window(emap, frame, cfg.window_m, cfg.window_cells,
+                                    cfg.unknown_fill_m, z_ref),
+        "trajectory": trajectory, "duration": duration,
+        "start": task.start, "start_headings": task.start_headings,
+        "goal": np.nan_to_num(np.asarray(task.goal, dtype=np.float64), nan=0.0),
+        "goal_local": np.nan_to_num(frame.goal_local, nan=0.0),
+        "goal_has_yaw": task.goal_has_yaw, "z_ref": z_ref, "map_seed": seed,
+        "task_index": task.index, "scenario": task.scenario,
+    }
+
+
+def _stack_rows(cfg: DatasetConfig, rows: List[Dict[str, Any]]) -> Dict[str, np.ndarray]:
     out = _empty_samples(cfg)
     if rows:
         out = {k: np.stack([np.asarray(r[k]) for r in rows]).astype(v.dtype)
                for k, v in out.items()}
-    stats["worker_s"] = time.perf_counter() - t0
-    return out, stats
+    return out
 
 
 def _map_job(job: Tuple[int, str]) -> Tuple[int, Dict[str, np.ndarray], Dict[str, Any]]:
@@ -520,7 +598,11 @@ def _write_shard(out_dir: str, cfg: DatasetConfig, k: int,
     parts = [per_seed[s][0] for s in seeds]
     arrays = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
     name = cfg.shard_name(k)
-    _atomic_savez(os.path.join(out_dir, name), arrays)
+    if cfg.format == "compact":
+        _atomic_savez(os.path.join(out_dir, name), _compact(cfg, arrays, [
+            (s, per_seed[s][1]) for s in seeds if not per_seed[s][1]["generation_failed"]]))
+    else:
+        _atomic_savez(os.path.join(out_dir, name), arrays)
     stats = [per_seed[s][1] for s in seeds]
     n_val = int(sum(len(per_seed[s][0]["map_seed"]) for s in seeds
                     if cfg.split_of(s) == "validation"))
@@ -539,10 +621,54 @@ def _write_shard(out_dir: str, cfg: DatasetConfig, k: int,
     }
 
 
+def _compact(cfg: DatasetConfig, arrays: Dict[str, np.ndarray],
+             maps: List[Tuple[int, Dict[str, Any]]]) -> Dict[str, np.ndarray]:
+    """The compact shard of full ``arrays`` (module docstring); ``maps``: (seed, figures)."""
+    if cfg.tasks_per_map > np.iinfo(np.int16).max:
+        raise DatasetError("format compact stores task indices as int16: tasks_per_map must "
+                           "be at most %d" % np.iinfo(np.int16).max)
+    return {
+        "trajectory": arrays["trajectory"].astype(np.float16),
+        "duration": arrays["duration"].astype(np.float32),
+        "map_seed": arrays["map_seed"].astype(np.int32),
+        "task_index": arrays["task_index"].astype(np.int16),
+        "map_seeds": np.array([s for s, _ in maps], dtype=np.int64),
+        "map_families": np.array([cfg.family_of(s) for s, _ in maps], dtype="<U16"),
+        "map_params": np.array([st["params"] for _, st in maps], dtype=str).reshape(-1),
+        "map_hashes": np.array([st["map_hash"] for _, st in maps], dtype="<U16"),
+    }
+
+
+def _expand(cfg: DatasetConfig, path: str, data: Dict[str, np.ndarray], keep: np.ndarray
+            ) -> Dict[str, np.ndarray]:
+    """The full arrays of a compact shard's samples where ``keep`` [N] is True: each map
+    regenerated (its hash checked), every key recomputed as ``map_samples`` does."""
+    from cqtd.calibration import DEFAULT_CALIBRATION_DIR, TeamGeometry
+
+    geom = TeamGeometry.load(cfg.calibration_dir or DEFAULT_CALIBRATION_DIR)
+    hashes = dict(zip((int(s) for s in data["map_seeds"]), (str(h) for h in data["map_hashes"])))
+    seeds = data["map_seed"].astype(np.int64)
+    rows: List[Dict[str, Any]] = []
+    for seed in sorted(set(int(s) for s in seeds[keep])):
+        emap, tasks, _ = generate_map(seed, cfg, geom)
+        if map_hash(emap) != hashes.get(seed):
+            raise DatasetError("%s: map seed %d does not regenerate bit-exactly (hash %s, "
+                               "stored %s): another generator revision or calibration made "
+                               "this shard" % (path, seed, map_hash(emap), hashes.get(seed)))
+        for i in np.nonzero(keep & (seeds == seed))[0]:
+            task = tasks[int(data["task_index"][i])]
+            rows.append(_sample_row(emap, geom, cfg, seed, task,
+                                    data["trajectory"][i].astype(np.float32),
+                                    float(data["duration"][i])))
+    return _stack_rows(cfg, rows)
+
+
 # ---------------------------------------------------------------------------- the reader
 def load_shards(out_dir: str, split: str = "train") -> Dict[str, np.ndarray]:
     """The samples of ``split`` ("train", "validation" or "all") of the folder's completed
-    shards, stacked (keys as in the module docstring), in shard then seed order."""
+    shards, stacked (keys as in the module docstring), in shard then seed order. A compact
+    dataset's maps are regenerated (seconds per thousand maps) and its samples expanded to
+    the same keys."""
     if split not in ("train", "validation", "all"):
         raise ValueError("split must be 'train', 'validation' or 'all', got %r" % split)
     manifest = read_manifest(out_dir)
@@ -556,9 +682,11 @@ def load_shards(out_dir: str, split: str = "train") -> Dict[str, np.ndarray]:
             raise DatasetError("%s: shard listed in the manifest is missing" % path)
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-        if split != "all":
-            keep = np.array([cfg.split_of(int(s)) == split for s in arrays["map_seed"]],
-                            dtype=bool).reshape(-1)
+        keep = np.array([split == "all" or cfg.split_of(int(s)) == split
+                         for s in arrays["map_seed"]], dtype=bool).reshape(-1)
+        if cfg.format == "compact":
+            arrays = _expand(cfg, path, arrays, keep)
+        else:
             arrays = {k: v[keep] for k, v in arrays.items()}
         parts.append(arrays)
     if not parts:
