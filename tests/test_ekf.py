@@ -505,3 +505,35 @@ def test_differential_odometry_fuses_the_pose_change_as_the_twist():
     # Out of order (not newer than the previous pose): nothing to fuse.
     assert f.update_odom(4.99, (0.0, 0.0, 0.0), ZERO3, pose=truth(4.99, v, start)) \
         is Outcome.EMPTY
+
+
+def _pose_run(cfg, shift):
+    """A robot at 0.2 m/s with poses at 10 Hz; from t = 2 s the pose source reports
+    ``shift(k)`` m off in x (k: the pose's number since then)."""
+    f = PoseFilter(cfg)
+    f.update_pose(0.0, 0.0, 0.0, 0.0, POSE_COV)
+    outcomes = []
+    for k in range(1, 301):
+        t = k * 0.02
+        f.update_odom(t, (0.2, 0.0, 0.0), np.diag([1e-4, 1e-4, 1e-4]))
+        if k % 5 == 0:
+            dx = shift(k // 5 - 20) if t >= 2.0 else 0.0
+            outcomes.append(f.update_pose(t, 0.2 * t + dx, 0.0, 0.0, POSE_COV))
+    return f, outcomes
+
+
+def test_a_jumped_pose_source_re_anchors_only_when_asked_and_consistent():
+    jump = lambda k: 1.0                                    # noqa: E731
+    never, _ = _pose_run(EkfConfig(), jump)
+    assert never.stats[Sensor.POSE].reanchored == 0
+    assert never.estimate(6.0)[0][State.X] == pytest.approx(1.2, abs=0.05)   # stays on odometry
+    cfg = EkfConfig.model_validate({"pose": {"reanchor_after": 2.0}})
+    f, outcomes = _pose_run(cfg, jump)
+    st = f.stats[Sensor.POSE]
+    assert st.reanchored == 1 and st.last_reanchor_jump == pytest.approx(1.0, abs=0.1)
+    assert f.estimate(6.0)[0][State.X] == pytest.approx(2.2, abs=0.05)     # on the source
+    assert outcomes[-1] is Outcome.ACCEPTED                  # fused again after the jump
+    # Outliers that do not agree with each other (+-1 m alternately) never re-anchor.
+    g, _ = _pose_run(cfg, lambda k: 1.0 if k % 2 else -1.0)
+    assert g.stats[Sensor.POSE].reanchored == 0
+    assert g.estimate(6.0)[0][State.X] == pytest.approx(1.2, abs=0.05)

@@ -83,3 +83,13 @@ def test_adapter_events_are_reported_at_their_level():
     h = judge(CFG, True, False, fresh(), fresh(), age, FUSED, {}, None,
               [(Level.WARN, "clock jumped back 17.0 s: filter restarted")])
     assert h.level is Level.WARN and h.message == "clock jumped back 17.0 s: filter restarted"
+
+
+def test_a_re_anchoring_is_reported():
+    before = fresh()
+    now = snapshot(before)
+    now[Sensor.POSE].reanchored = 1
+    now[Sensor.POSE].last_reanchor_jump = 1.02
+    age = {Sensor.ODOM: 0.02, Sensor.IMU: 0.01, Sensor.POSE: 0.05}
+    h = judge(CFG, True, True, now, before, age, FUSED, {})
+    assert h.level is Level.WARN and "re-anchored: the source jumped 1.02 m" in h.message

@@ -155,3 +155,9 @@ filter:
     # its first valid absolute pose as its pose, ungated: map -> odom jumps once onto the
     # absolute frame, odom -> base does not. bool, default true.
     anchor: true
+    # > 0: absolute poses gated for this long that agree with each other (a source that jumped,
+    # e.g. a re-localised localiser, not outliers: each offset from the estimate within 3 sigma
+    # of the run's mean) are taken as the pose, ungated, like anchor (a WARN says so).
+    # 0 = never: a jumped source stays gated (diagnostics WARN "gated out", "absolute pose
+    # lost"). s, default 0, range [0, 600].
+    reanchor_after: 0.0

@@ -199,6 +199,11 @@ class PoseSensor(SensorConfig):
         description="a filter started without an absolute pose (initial_pose.source odometry "
                     "or param) takes its first valid absolute pose as the pose, ungated: "
                     "map -> odom jumps once, odom -> base does not")
+    reanchor_after: float = Field(
+        default=0.0, ge=0.0, le=600.0,
+        description="s; > 0: absolute poses gated for this long that agree with each other "
+                    "(a source that jumped, not outliers) are taken as the pose, ungated; "
+                    "0 = never (a jumped source stays gated)")
 
 
 class EkfConfig(StrictModel):

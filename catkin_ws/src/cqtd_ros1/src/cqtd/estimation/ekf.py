@@ -25,7 +25,9 @@ sensor offers the axes it measures and fuses those listed in its config's ``fuse
 - ``update_imu``: omega (rad/s), optionally the base's heading (rad) and a_x (m/s^2);
 - ``update_pose``: (x, y, yaw) in map, covariance [3, 3]; it initialises a filter that has not
   started, and (``pose.anchor``) the first one after a start without an absolute pose moves the
-  pose onto it ungated (one jump of map -> odom).
+  pose onto it ungated (one jump of map -> odom); with ``pose.reanchor_after`` > 0, a run of
+  gated poses that agree with each other for that long (a source that jumped, e.g. a
+  re-localised localiser) re-anchors the pose the same way.
 
 Readings in another frame are brought into base by ``cqtd.estimation.frames`` first.
 
@@ -126,6 +128,8 @@ class SensorStats:
     empty: int = 0
     no_transform: int = 0
     replayed: int = 0
+    reanchored: int = 0             # (pose) runs of gated poses taken as a jump of the source
+    last_reanchor_jump: float = 0.0  # m, the position offset of the last re-anchoring
     last_accepted_stamp: Optional[float] = None
     axis_gated: Dict[str, int] = field(default_factory=dict)
     axis_fused: Dict[str, int] = field(default_factory=dict)
@@ -286,6 +290,7 @@ class PoseFilter:
         self._pending: List[Tuple[float, float]] = []   # gyro samples waiting for odometry
         self._odom_prev: Optional[Tuple[float, Tuple[float, ...]]] = None  # differential
         self._layouts: Dict[Tuple[Sensor, Tuple[str, ...]], _Layout] = {}
+        self._disagreeing: List[Tuple[float, np.ndarray]] = []   # gated poses' offsets
         self._bias = 0.0            # rad/s, the gyro's learnt yaw-rate bias
         self._bias_samples = 0
         self._bias_stamp: Optional[float] = None
@@ -347,6 +352,7 @@ class PoseFilter:
         self._base = None
         self._history = []
         self._absolute = False
+        self._disagreeing = []
 
     def count(self, sensor: Sensor, outcome: Outcome) -> None:
         """Count a measurement the adapter could not hand in (e.g. ``NO_TRANSFORM``)."""
@@ -485,9 +491,43 @@ class PoseFilter:
         if late:
             stats.replayed += 1
         self._note_applied(stats, meas, applied)
-        if sensor is Sensor.POSE and any(applied):
-            self._absolute = True
+        if sensor is Sensor.POSE:
+            if any(applied):
+                self._absolute = True
+                self._disagreeing = []
+            elif self.cfg.pose.reanchor_after > 0.0 and not meas.anchor:
+                self._maybe_reanchor(meas)
         return outcome
+
+    def _maybe_reanchor(self, meas: Measurement) -> None:
+        """``pose.reanchor_after``: a gated absolute pose joins the run of gated ones; when the
+        run spans ``reanchor_after`` s and its offsets from the estimate agree (a source that
+        jumped, not outliers: each offset within 3 sigma of the run's mean, sigma from the
+        pose's covariance), the newest pose becomes the pose (as ``anchor``)."""
+        entry = next((e for e in reversed(self._history) if e.meas is meas), None)
+        if entry is None:
+            return
+        idx = list(meas.index)
+        offset = meas.residual(entry.x[idx])
+        run = [(t, o) for t, o in self._disagreeing if t < meas.stamp]
+        run.append((meas.stamp, offset))
+        self._disagreeing = run
+        if meas.stamp - run[0][0] < self.cfg.pose.reanchor_after:
+            return
+        offsets = np.array([o for _, o in run])
+        mean = offsets.mean(axis=0)
+        sigma = np.sqrt(np.diag(meas.r))
+        if not (np.abs(offsets - mean) <= 3.0 * sigma).all():
+            self._disagreeing = run[1:]         # not one consistent jump (yet)
+            return
+        again = Measurement(meas.sensor, meas.stamp, meas.z, meas.r, meas.index, meas.angles,
+                            per_axis=meas.per_axis, anchor=True)
+        self._insert(again)
+        self._disagreeing = []
+        st = self.stats[meas.sensor]
+        st.reanchored += 1
+        st.last_reanchor_jump = float(np.hypot(mean[0], mean[1])) if len(mean) >= 2 else 0.0
+        st.last_accepted_stamp = meas.stamp
 
     def _note_applied(self, stats: SensorStats, meas: Measurement,
                       applied: Tuple[bool, ...]) -> None:

@@ -12,6 +12,7 @@ Rules (``judge``), each reason naming the sensor and, where it applies, the axis
   a source that never spoke is fine, it is optional); IMU or pose messages dropped for a missing
   transform; a fused axis gated in at least ``gated_warn_fraction`` of its messages (at least
   ``MIN_GATED`` of them) over the period;
+- WARN: the absolute pose re-anchored in the period (``pose.reanchor_after``: its source jumped);
 - the adapter's events of the period, at their own level (the clock jumping back: WARN);
 - OK otherwise: fusing odometry and IMU, with or without an absolute pose, is the design.
 """
@@ -89,6 +90,9 @@ def judge(cfg: PoseEkfNodeConfig, initialised: bool, has_absolute: bool,
     age = staleness[Sensor.POSE]
     if fused[Sensor.POSE] and age is not None and age > cfg.pose_timeout:
         reasons.append((Level.WARN, "absolute pose lost: none applied for %.1f s" % age))
+    if stats[Sensor.POSE].reanchored > before[Sensor.POSE].reanchored:
+        reasons.append((Level.WARN, "absolute pose re-anchored: the source jumped %.2f m"
+                        % stats[Sensor.POSE].last_reanchor_jump))
     for sensor in Sensor:
         dropped = stats[sensor].no_transform - before[sensor].no_transform
         if dropped > 0:
