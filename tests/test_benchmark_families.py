@@ -52,3 +52,14 @@ def test_cli_families_flag(tmp_path, capsys):
                  "--tasks-per-map", "1", "--no-execute", "--feasibility-budget", "0",
                  "--out", out]) == 0
     assert "| goal_yaw | 1 | 1 |" in capsys.readouterr().out
+
+
+def test_families_with_two_workers_give_the_same_rows(geom):
+    one = run_benchmark(["astar"], geom, 0, 1, 1, 10.0, 0.0, execute=False, families=FAMS)
+    two = run_benchmark(["astar"], geom, 0, 1, 1, 10.0, 0.0, execute=False, families=FAMS,
+                        workers=2)
+    key = [(r.map_seed, r.task, r.scenario, r.success, round(r.path_length_m, 6))
+           for r in one.rows]
+    assert key == [(r.map_seed, r.task, r.scenario, r.success, round(r.path_length_m, 6))
+                   for r in two.rows]
+    assert two.families == FAMS and two.workers == 2

@@ -36,9 +36,16 @@ def fingerprint(emap, tasks):
 
 def test_plain_scenarios_are_bit_identical_to_before_the_families():
     """Fingerprints written by the generator before families existed (Table I's maps
-    1,000,000.. among them): every scenario, drawn and forced, and a non-default config."""
+    1,000,000.. among them): every scenario, drawn and forced, and a non-default config
+    (tests/fixtures/generator_golden.json, with the numpy and CPU they were taken on)."""
+    import platform
+
     with open(GOLDEN) as f:
-        golden = json.load(f)
+        stored = json.load(f)
+    if (np.__version__, platform.machine()) != (stored["numpy"], stored["machine"]):
+        pytest.skip("fingerprints taken with numpy %s on %s (the last bit of sin, exp etc. "
+                    "may differ on another numpy or CPU)" % (stored["numpy"], stored["machine"]))
+    golden = stored["fingerprints"]
     for key, digest in sorted(golden.items()):
         seed, what = key.split("/")
         if what == "cfg":
