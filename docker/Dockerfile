@@ -2,6 +2,7 @@
 # Build from the repository root:  docker build -f docker/Dockerfile -t cqtd .
 FROM debian:12
 
+SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 ENV DEBIAN_FRONTEND=noninteractive LANG=C.UTF-8
 # torch from PyPI pulls several GB of CUDA libraries; PyTorch's CPU index offers the same
 # version as `<version>+cpu`, which pip then prefers.
