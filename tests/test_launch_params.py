@@ -67,3 +67,23 @@ def test_scripts_rosrun_runs_this_workspaces_nodes_and_names_a_missing_one(ros_m
         from cqtd_ros1.mission import stop_process_group
 
         stop_process_group(proc, 20.0)
+
+
+def test_rviz_is_an_arg_and_its_config_shows_topics_the_graph_publishes():
+    nodes = subprocess.run(["roslaunch", "--nodes", "cqtd_ros1", "sim.launch",
+                            "task_file:=" + TASK, "rviz:=true"], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, universal_newlines=True, timeout=120)
+    assert "/rviz" in nodes.stdout.split()
+    plain = subprocess.run(["roslaunch", "--nodes", "cqtd_ros1", "sim.launch",
+                            "task_file:=" + TASK], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, universal_newlines=True, timeout=120)
+    assert "/rviz" not in plain.stdout.split()
+    config = yaml.safe_load(open(os.path.join(REPO, "catkin_ws", "src", "cqtd_ros1", "rviz",
+                                              "cqtd.rviz")))
+    topics = [d.get("Topic") or d.get("Marker Topic")
+              for d in config["Visualization Manager"]["Displays"]]
+    topics = [t for t in topics if t]
+    published = {"/team/map_cloud", "/team/markers", "/team/team_markers"} | {
+        "/%s/%s" % (r, t) for r in ("go1_a", "go1_b")
+        for t in ("odometry/filtered", "ground_truth")}
+    assert topics and set(topics) <= published, set(topics) - published

@@ -12,6 +12,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Pose2D
 from nav_msgs.msg import Odometry
+from sensor_msgs.msg import PointCloud2
 
 from cqtd.checking.checker import check_plan
 from cqtd.io.task_file import Task, save_tasks
@@ -232,6 +233,7 @@ def test_diagnostics_describe_the_map_and_warn_when_it_is_mostly_unknown(ros_mas
     sub = rospy.Subscriber("/diagnostics", DiagnosticArray, lambda m: diags.extend(
         s for s in m.status if s.name == "team_planner" and s.hardware_id == "team"
         and any(v.key == "map_cells" for v in s.values)))
+    clouds = Recorder(ns + "/team/map_cloud", PointCloud2)
     proc = start_planner(ros_master, ns, map_topic=ns + "/elevation_map")
     try:
         h = np.zeros((80, 100), np.float32)
@@ -245,6 +247,9 @@ def test_diagnostics_describe_the_map_and_warn_when_it_is_mostly_unknown(ros_mas
         assert st.level == DiagnosticStatus.WARN and "20.0 %" in st.message
         assert values["map_cells"] == "100 x 80" and values["map_known"] == "20.0 %"
         assert values["map_resolution_m"] == "0.100" and float(values["map_age_s"]) >= 0.0
+        # and RViz's picture of it: the known cells only
+        wait_for(lambda: clouds.last is not None, 10.0, "the map cloud")
+        assert clouds.last.width * clouds.last.height == 20 * 80
         del diags[:]
         pub.publish(elevation_map_to_grid_map(flat_map()))
         wait_for(lambda: any({v.key: v.value for v in s.values}.get("map_known") == "100.0 %"

@@ -24,7 +24,7 @@ file(GLOB NODE_SCRIPTS ${PROJECT_SOURCE_DIR}/nodes/*)
 if(NODE_SCRIPTS)
   catkin_install_python(PROGRAMS ${NODE_SCRIPTS} DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 endif()
-install(DIRECTORY launch config DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION} OPTIONAL)
+install(DIRECTORY launch config rviz DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION} OPTIONAL)
 
 # --- Tests --------------------------------------------------------------------------------------
 if(CATKIN_ENABLE_TESTING)

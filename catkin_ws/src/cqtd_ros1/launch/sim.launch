@@ -4,6 +4,7 @@
   <arg name="task_file"/>                          <!-- required -->
   <arg name="task_index" default="0"/>
   <arg name="calibration_dir" default="$(find cqtd_ros1)/../../../calibration"/>
+  <arg name="rviz" default="false"/>               <!-- true: RViz with config rviz/cqtd.rviz -->
   <arg name="planner" default="cqtd"/>
   <arg name="record" default="true"/>
   <arg name="log_dir" default="$(env HOME)/cqtd_trials"/>
@@ -18,6 +19,7 @@
   <arg name="map_topic" default="/elevation_map"/>
 
   <include file="$(find cqtd_ros1)/launch/team.launch">
+    <arg name="rviz" value="$(arg rviz)"/>
     <arg name="calibration_dir" value="$(arg calibration_dir)"/>
     <arg name="map_file" value="$(arg task_file)"/>
     <arg name="planner" value="$(arg planner)"/>

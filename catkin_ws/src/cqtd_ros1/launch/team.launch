@@ -4,6 +4,7 @@
   <arg name="calibration_dir" default="$(find cqtd_ros1)/../../../calibration"/>
   <arg name="map_file" default=""/>               <!-- SPEC 3 file; "" = the GridMap topic -->
   <arg name="map_topic" default="/elevation_map"/>
+  <arg name="rviz" default="false"/>               <!-- true: RViz with config rviz/cqtd.rviz -->
   <arg name="planner" default="cqtd"/>
   <arg name="record" default="true"/>             <!-- log the trial: bag + metadata -->
   <arg name="log_dir" default="$(env HOME)/cqtd_trials"/>
@@ -43,4 +44,7 @@
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
     </node>
   </group>
+  <!-- plan boxes, both robots, the map as a cloud, the safety state (monitor markers) -->
+  <node if="$(arg rviz)" pkg="rviz" type="rviz" name="rviz"
+        args="-d $(find cqtd_ros1)/rviz/cqtd.rviz"/>
 </launch>

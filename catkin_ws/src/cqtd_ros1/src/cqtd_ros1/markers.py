@@ -22,6 +22,27 @@ def _box(cx, cy, z, yaw, lo, hi, half_w) -> List[Point]:
     return pts
 
 
+#: The most points a map cloud holds (a 2000 x 2000 map is shown every 5th cell).
+MAX_CLOUD_POINTS = 200000
+
+
+def map_cloud(emap, stamp, frame: str = "map"):
+    """The map's known cells as a sensor_msgs/PointCloud2 (x, y, height), thinned to at most
+    ``MAX_CLOUD_POINTS`` (every k-th cell in both directions), for RViz."""
+    from sensor_msgs import point_cloud2
+    from std_msgs.msg import Header
+
+    ny, nx = emap.shape
+    k = max(1, int(math.ceil(math.sqrt(nx * ny / float(MAX_CLOUD_POINTS)))))
+    e = emap.elevation[::k, ::k]
+    iy, ix = np.nonzero(np.isfinite(e))
+    x = emap.origin[0] + ix * k * emap.resolution
+    y = emap.origin[1] + iy * k * emap.resolution
+    pts = np.stack([x, y, e[iy, ix]], axis=1).astype(np.float32)
+    header = Header(stamp=stamp, frame_id=frame)
+    return point_cloud2.create_cloud_xyz32(header, pts.tolist())
+
+
 def team_markers(geom: TeamGeometry, robots_xy: np.ndarray, robot_yaw: np.ndarray,
                  ns: str, stamp, frame: str = "map", z: float = 0.0,
                  every: int = 1, clear: bool = True) -> MarkerArray:
