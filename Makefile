@@ -8,14 +8,18 @@
 #                against SPEC 9; writes $(CHAOS_OUT) and the JSON beside it (about 15 min).
 #                CHAOS_CASES="kill_tracker startup" picks cases (--list names them);
 #                CHAOS_REPEAT=N launches for the start-up case (default 5)
+#   make soak    SOAK_MISSIONS (default 4) simulated missions through the whole graph, one
+#                after another: success, safety events, planner latency, loop timing, peak
+#                memory per node, nothing left running; writes results/soak.md (~2 min each)
 #   make clean   remove the catkin build and devel spaces
 SHELL := /bin/bash
 OUT ?= out/demo
 CHAOS_OUT ?= results/chaos.md
 CHAOS_REPEAT ?= 5
 CHAOS_CASES ?=
+SOAK_MISSIONS ?= 4
 
-.PHONY: setup demo plan-demo chaos test py38 clean
+.PHONY: setup demo plan-demo chaos soak test py38 clean
 
 setup:
 	scripts/setup.sh
@@ -29,6 +33,10 @@ plan-demo: setup
 chaos: setup
 	source catkin_ws/devel/setup.bash && .venv/bin/python3 -m cqtd_ros1.chaos --out $(CHAOS_OUT) \
 	  --repeat $(CHAOS_REPEAT) $(if $(CHAOS_CASES),--cases $(CHAOS_CASES))
+
+soak: setup
+	source catkin_ws/devel/setup.bash && .venv/bin/python3 -m cqtd_ros1.soak \
+	  --missions $(SOAK_MISSIONS) --out results/soak.md
 
 test: setup
 	scripts/run_tests.sh
