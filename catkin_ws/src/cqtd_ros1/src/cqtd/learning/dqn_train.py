@@ -35,7 +35,7 @@ Folders:
                   before it updates again)
     RUN/train_log.jsonl  one line per log interval and per validation
 
-CLI: ``python -m cqtd.learning.dqn_train --out models/dqn [--run-dir runs/dqn] [--env-steps N]
+CLI: ``python -m cqtd.learning.dqn_train --out models/dqn [--run-dir OUT/run] [--env-steps N]
 [--max-minutes M] [--resume] [--config JSON]``.
 """
 
@@ -59,7 +59,7 @@ from cqtd.checking.checker import check_plan
 from cqtd.config import StrictModel
 from cqtd.io.atomic import replacing
 from cqtd.io.task_file import Task
-from cqtd.planning.dqn import (MODEL_FILE, N_ACTIONS, N_FEATURES, REPO_ROOT, DQNConfig,
+from cqtd.planning.dqn import (MODEL_FILE, N_ACTIONS, N_FEATURES, DQNConfig,
                                DQNPlanner, MDPConfig, NetworkConfig, QNetwork, TeamStates,
                                goal_errors, make_states, observe, patch_tensor, save_model,
                                snap_to_goal, successors)
@@ -685,8 +685,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(prog="cqtd-train-dqn", description="Train the DQN baseline.")
     p.add_argument("--out", required=True, help="model folder to write (e.g. models/dqn)")
-    p.add_argument("--run-dir", default=os.path.join(REPO_ROOT, "runs", "dqn"),
-                   help="training state and log (default: <repo>/runs/dqn)")
+    p.add_argument("--run-dir", default="",
+                   help="training state and log (default: OUT/run, beside the model it trains; "
+                        "never the repository's own folders)")
     p.add_argument("--env-steps", type=int, help="total env steps (default: the config's)")
     p.add_argument("--max-minutes", type=float,
                    help="stop this run after this much wall time, then validate and save")
@@ -704,6 +705,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.env_steps is not None:
             base["env_steps"] = args.env_steps
         cfg = DQNTrainConfig.model_validate(base)
+        args.run_dir = args.run_dir or os.path.join(args.out, "run")
         if not args.resume and os.path.isfile(os.path.join(args.run_dir, STATE_FILE)):
             raise DQNTrainError("%s holds a training state; pass --resume or choose another "
                                 "--run-dir" % args.run_dir)
