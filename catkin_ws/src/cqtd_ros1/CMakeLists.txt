@@ -20,7 +20,8 @@ catkin_package(CATKIN_DEPENDS rospy message_runtime std_msgs geometry_msgs actio
 # --- Node scripts -------------------------------------------------------------------------------
 # Every executable in nodes/; catkin writes a relay into devel/lib/<pkg>/ that runs it with the
 # interpreter given to catkin_make (the venv), which is what rosrun and roslaunch start.
-file(GLOB NODE_SCRIPTS ${PROJECT_SOURCE_DIR}/nodes/*)
+# files only: a __pycache__ left by running a node script directly is not a program
+file(GLOB NODE_SCRIPTS LIST_DIRECTORIES false ${PROJECT_SOURCE_DIR}/nodes/*)
 if(NODE_SCRIPTS)
   catkin_install_python(PROGRAMS ${NODE_SCRIPTS} DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 endif()
