@@ -388,6 +388,7 @@ def test_training_never_draws_test_seeds():
     assert len(set(seeds)) == len(seeds) and min(seeds) >= cfg.train_seed_limit
     assert max(seeds) < dqn_train.TEST_SEEDS_FROM
 
+
 def test_the_run_folder_defaults_beside_the_model_not_in_the_repository(tmp_path, monkeypatch):
     """cqtd train-dqn --out X: its options reach the trainer, and the state goes to X/run."""
     from cqtd.cli import main as cli_main
