@@ -106,6 +106,10 @@ def test_family_parameters_span_their_ranges():
     yaw = {d.config.free_goal_yaw_probability for d in draws("goal_yaw")}
     assert yaw == {0.0, 1.0}
     assert all(d.config.start_goal_distance_m[0] > 16.0 for d in draws("long_goal"))
+    logs = [d.params for d in draws("blocks_along")]
+    assert min(p["log_width_m"] for p in logs) < 0.2 and max(p["log_width_m"] for p in logs) > 0.7
+    assert all(0.12 < p["log_height_m"] < 0.39 and p["straddle_gate_width_m"] > 1.5 + 0.15
+               for p in logs)
     along = [b for d in draws("blocks_along") for b in d.features.blocks]
     across = [b for d in draws("blocks_across") for b in d.features.blocks]
     assert all(abs(b.yaw) <= math.radians(10.0) + 1e-9 for b in along)
@@ -215,3 +219,19 @@ def test_cli_terrain_family(tmp_path, capsys):
     assert main(["terrain", "--out", out, "--family", "swamp"]) == 2
     assert "unknown terrain family" in capsys.readouterr().err
     assert main(["terrain", "--out", out, "--family", "ramps", "--scenario", "alley"]) == 2
+
+
+def test_the_fence_of_low_blocks_crosses_the_whole_map():
+    from cqtd.terrain.generator import generate_terrain
+
+    seed = family_test_seeds("blocks_across", 1)[0]
+    draw = draw_family("blocks_across", seed)
+    emap, _, layout = generate_terrain(seed, draw.config, draw.scenario, draw.features)
+    logs = [o for o in layout.obstacles if o.kind == "log"]
+    assert len(logs) >= 6
+    c, yaw = np.array(layout.axis_center), layout.travel_yaw
+    u = np.array([math.cos(yaw), math.sin(yaw)])
+    s_of = [float((np.array(o.center) - c) @ u) for o in logs]
+    assert max(s_of) - min(s_of) < 1e-6     # one line across the axis
+    lengths = sorted(b.length for b in draw.features.blocks)
+    assert lengths[0] < 0.9 < lengths[-1]   # some to straddle side by side, some not

@@ -20,14 +20,16 @@ otherwise settled per task by the benchmark's feasibility re-run (``feasible`` c
 plain scenarios are.
 
 Families (``FAMILIES``): ``alleys`` (0.36-2.4 m: 6 cm wider than the team in line, 0.30 m, to
-wider than side by side, 1.50 m), ``blocks_along`` / ``blocks_across`` (low blocks to
-straddle, long side along or across the path), ``tall_blocks`` (over the payload, to go
+wider than side by side, 1.50 m), ``blocks_along`` (the straddle gate and log over their
+whole range, and a free-standing low block along the path), ``blocks_across`` (a fence of low
+blocks across the path, short ones to straddle, gaps for the robots), ``tall_blocks`` (over the payload, to go
 around), ``rough`` (rough ground and steeper hills), ``ramps`` (a raised plateau across the
 map reached only by one ramp, 3-19 deg, 0.6 m to 10 m wide), ``unknown`` (many and large NaN
 patches), ``resolution`` (0.05-0.2 m cells, non-square maps), ``far_origin`` (origins 100 m to
 20 km from zero), ``goal_yaw`` (every goal with a yaw, or none), ``long_goal`` (goals 16.5-26 m
 away: beyond the model's 16 m window) and ``combined`` (a drawn scenario with two to four of
-the modifiers above).
+the modifiers above; a family's blocks near a barrier are dropped and its ramp moved past the
+barriers, so none closes a gate).
 
 The steepest ramp: on a plane of slope a, a robot's footprint cells lie up to 0.325 m (half
 its length) from its centre along the slope, so the 0.12 m step rule holds up to
@@ -40,7 +42,7 @@ atan(0.12 / 0.325) = 20.3 deg walking up or down it (38.7 deg across, on the foo
 import math
 import zlib
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -62,7 +64,8 @@ class Block:
     """A rectangular block relative to the travel axis: centre ``s`` along, ``l`` left of it
     (m), long side ``yaw`` (rad) from the axis, ``length`` x ``width`` (m), ``height`` (m).
     ``low``: a block to straddle (drawn like the straddle log: its top at least ``rise`` above
-    all ground within ``reach``, so no robot stands on it); else a tall block over ground."""
+    all ground within ``reach``, so no robot stands on it); else a tall block over ground.
+    ``cross_half`` > 0: tasks cross the band ``s`` +- it (m) of the travel axis."""
 
     s: float
     l: float
@@ -73,6 +76,13 @@ class Block:
     low: bool
     reach: float = 0.4
     rise: float = 0.15
+    cross_half: float = 0.0
+
+    @property
+    def s_half(self) -> float:
+        """m, how far along the axis the block reaches from its centre."""
+        c, s = abs(math.cos(self.yaw)), abs(math.sin(self.yaw))
+        return 0.5 * (c * self.length + s * self.width)
 
 
 @dataclass(frozen=True)
@@ -113,8 +123,23 @@ class FamilyFeatures(TerrainFeatures):
 
     blocks: List[Block] = field(default_factory=list)
     ramps: List[RampBand] = field(default_factory=list)
-    crossing: List[Tuple[float, float]] = field(default_factory=list)  # extra task bands
     half_free: float = 0.0   # m, how far across the axis a ramp's centre may lie (lateral 1)
+
+    def prepare(self, barrier_bands, margin) -> None:
+        """Blocks within ``margin`` of a barrier's band are dropped; a ramp band that comes
+        that close moves past the barriers (on its own side of their middle). Idempotent."""
+        if not barrier_bands:
+            return
+        lo = min(b[0] for b in barrier_bands) - margin
+        hi = max(b[1] for b in barrier_bands) + margin
+        self.blocks = [b for b in self.blocks if b.s + b.s_half < lo or b.s - b.s_half > hi]
+        moved = []
+        for r in self.ramps:
+            half = 0.5 * r.length
+            if r.s + half >= lo and r.s - half <= hi:
+                r = replace(r, s=hi + half if r.s >= 0.5 * (lo + hi) else lo - half)
+            moved.append(r)
+        self.ramps = moved
 
     def shape_ground(self, ground, smooth, gx, gy, center, yaw) -> List[Obstacle]:
         out = []
@@ -166,7 +191,8 @@ class FamilyFeatures(TerrainFeatures):
 
     def bands(self) -> Tuple[Tuple[float, float], ...]:
         out = [(r.s - 0.5 * r.length, r.s + 0.5 * r.length) for r in self.ramps]
-        return tuple(out + list(self.crossing))
+        out += [(b.s - b.cross_half, b.s + b.cross_half) for b in self.blocks if b.cross_half]
+        return tuple(out)
 
 
 @dataclass
@@ -206,30 +232,53 @@ def _alleys(rng, d: _Draft) -> None:
     d.params.update(alley_width_m=_round(w), alley_length_m=_round(length))
 
 
-def _low_blocks(along: bool) -> Callable[[np.random.Generator, _Draft], None]:
-    def modifier(rng, d: _Draft) -> None:
-        """Low blocks on the path (over a step, under the payload), along or across it."""
-        n = int(rng.integers(1, 3))
-        blocks = []
-        s0 = _uniform(rng, -1.5, 1.5)
-        for k in range(n):
-            length = _uniform(rng, 0.8, 4.0)
-            width = _uniform(rng, 0.15, 0.8)     # < 0.90 m between side-by-side footprints
-            height = _uniform(rng, 0.13, 0.30)   # > 0.12 m step, < 0.39 m under the payload
-            yaw = (0.0 if along else 0.5 * math.pi) + math.radians(_uniform(rng, -10.0, 10.0))
-            extent = 0.5 * (length if along else width)
-            s = s0 + k * (2.0 * extent + _uniform(rng, 1.5, 3.0))
-            blocks.append(Block(s, _uniform(rng, -1.0, 1.0), yaw, length, width, height, True,
-                                d.get("log_step_reach_m"), d.get("log_step_rise_m")))
-        d.scenario = d.scenario or "open"
-        d.features.blocks.extend(blocks)
-        d.features.crossing.extend((b.s - 0.5 * (b.length if along else b.width),
-                                    b.s + 0.5 * (b.length if along else b.width))
-                                   for b in blocks)
-        d.params.setdefault("low_blocks", []).extend(
-            [[_round(b.length), _round(b.width), _round(b.height), _round(math.degrees(b.yaw))]
-             for b in blocks])
-    return modifier
+def _blocks_along(rng, d: _Draft) -> None:
+    """Low blocks to straddle along the path: the straddle scenario's gate and log over their
+    whole range (gate 1.7-3.0 m: wider than the team side by side, 1.50 m; log 0.13-0.33 m
+    high: over the 0.12 m step, under the payload's 0.39 m; 0.1-0.8 m wide: between the
+    side-by-side footprints, 0.90 m apart; 1-4 m long), plus one free-standing low block
+    along the path."""
+    gate = _uniform(rng, 1.7, 3.0)
+    lw, lh, ll = _uniform(rng, 0.1, 0.8), _uniform(rng, 0.13, 0.33), _uniform(rng, 1.0, 4.0)
+    d.scenario = d.scenario or "straddle"
+    d.overrides.update(straddle_gate_width_m=(gate, gate), log_width_m=(lw, lw),
+                       log_height_m=(lh, lh), log_length_m=(ll, ll))
+    b = Block(_uniform(rng, -4.0, 4.0), _uniform(rng, -2.0, 2.0),
+              math.radians(_uniform(rng, -10.0, 10.0)), _uniform(rng, 0.8, 4.0),
+              _uniform(rng, 0.15, 0.8), _uniform(rng, 0.13, 0.30), True,
+              d.get("log_step_reach_m"), d.get("log_step_rise_m"))
+    d.features.blocks.append(b)
+    d.params.update(straddle_gate_width_m=_round(gate), log_width_m=_round(lw),
+                    log_height_m=_round(lh), log_length_m=_round(ll))
+    d.params.setdefault("low_blocks", []).append(
+        [_round(b.length), _round(b.width), _round(b.height), _round(math.degrees(b.yaw))])
+
+
+#: m, half the span of a fence of low blocks across the travel axis (past any map's edge).
+FENCE_HALF_SPAN_M = 30.0
+
+
+def _blocks_across(rng, d: _Draft) -> None:
+    """A fence of low blocks across the path, over the whole map: blocks 0.3-2.5 m long
+    across the path (the short ones, under 0.90 m, straddled side by side with a robot in
+    the gap on each side; the long ones not), gaps 0.5-2.0 m (a robot's 0.30 m footprint
+    passes every gap, the payload passes over the 0.13-0.30 m blocks: in line, the fence is
+    passable anywhere)."""
+    s0 = _uniform(rng, -1.5, 1.5)
+    depth = _uniform(rng, 0.15, 0.6)            # along the path
+    height = _uniform(rng, 0.13, 0.30)
+    l = -FENCE_HALF_SPAN_M + _uniform(rng, 0.0, 2.0)
+    blocks = []
+    while l < FENCE_HALF_SPAN_M:
+        length = _uniform(rng, 0.3, 2.5)
+        blocks.append(Block(s0, l + 0.5 * length, 0.5 * math.pi, length, depth, height, True,
+                            d.get("log_step_reach_m"), d.get("log_step_rise_m")))
+        l += length + _uniform(rng, 0.5, 2.0)
+    blocks[0] = replace(blocks[0], cross_half=0.5 * depth)
+    d.scenario = d.scenario or "open"
+    d.features.blocks.extend(blocks)
+    d.params.update(fence_depth_m=_round(depth), fence_height_m=_round(height),
+                    fence_blocks=len(blocks))
 
 
 def _tall_blocks(rng, d: _Draft) -> None:
@@ -239,10 +288,10 @@ def _tall_blocks(rng, d: _Draft) -> None:
         blocks.append(Block(_uniform(rng, -3.0, 3.0), _uniform(rng, -2.0, 2.0),
                             _uniform(rng, -math.pi, math.pi), _uniform(rng, 0.3, 2.0),
                             _uniform(rng, 0.3, 2.0), _uniform(rng, 0.45, 1.5), False))
+    k = min(range(len(blocks)), key=lambda i: abs(blocks[i].s))
+    blocks[k] = replace(blocks[k], cross_half=0.25)   # tasks pass the middle one
     d.scenario = d.scenario or "open"
     d.features.blocks.extend(blocks)
-    first = min(blocks, key=lambda b: abs(b.s))
-    d.features.crossing.append((first.s - 0.25, first.s + 0.25))
     d.params["tall_blocks"] = [[_round(b.length), _round(b.width), _round(b.height)]
                                for b in blocks]
 
@@ -324,7 +373,7 @@ def _long_goal(rng, d: _Draft) -> None:
 
 
 MODIFIERS = {
-    "alleys": _alleys, "blocks_along": _low_blocks(True), "blocks_across": _low_blocks(False),
+    "alleys": _alleys, "blocks_along": _blocks_along, "blocks_across": _blocks_across,
     "tall_blocks": _tall_blocks, "rough": _rough, "ramps": _ramps, "unknown": _unknown,
     "resolution": _resolution, "far_origin": _far_origin, "goal_yaw": _goal_yaw,
     "long_goal": _long_goal,

@@ -264,6 +264,11 @@ class TerrainFeatures:
     rad: s along it, l to its left). This base class adds nothing.
     """
 
+    def prepare(self, barrier_bands: Tuple[Tuple[float, float], ...], margin: float) -> None:
+        """Called once the scenario's barriers are planned, before anything is drawn: their
+        bands (s_lo, s_hi) along the travel axis, which this family's terrain must keep
+        ``margin`` (m) away from (a ramp or block in a gate could close it)."""
+
     def shape_ground(self, ground: np.ndarray, smooth: np.ndarray, gx: np.ndarray,
                      gy: np.ndarray, center: np.ndarray, yaw: float) -> List[Obstacle]:
         """Raise or lower ``ground`` and ``smooth`` [ny, nx] (m) in place (after the clutter
@@ -313,6 +318,9 @@ def _build(seed: int, config: TerrainConfig, scenario: Optional[str],
               + layout_rng.uniform(-1.0, 1.0, 2) * config.axis_center_jitter_m)
     yaw = float(layout_rng.uniform(-math.pi, math.pi))
     barriers = _plan_barriers(layout_rng, config, scenario, center, yaw)
+    bands = tuple((b.offset - b.half_band, b.offset + b.half_band) for b in barriers)
+    if features is not None:
+        features.prepare(bands, config.gate_keepout_m)
     gx, gy = np.meshgrid(config.grid_origin[0] + res * np.arange(shape[1]),
                          config.grid_origin[1] + res * np.arange(shape[0]))
 
@@ -353,7 +361,6 @@ def _build(seed: int, config: TerrainConfig, scenario: Optional[str],
     layout = TerrainLayout(scenario=scenario, travel_yaw=yaw,
                            axis_center=(float(center[0]), float(center[1])),
                            barriers=barriers, obstacles=tuple(obstacles))
-    bands = tuple((b.offset - b.half_band, b.offset + b.half_band) for b in barriers)
     if features is not None:
         bands += tuple(features.bands())
     return (ElevationMap(elevation.astype(np.float32), res, config.grid_origin),
