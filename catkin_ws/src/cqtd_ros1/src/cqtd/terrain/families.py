@@ -379,7 +379,8 @@ MODIFIERS = {
     "long_goal": _long_goal,
 }
 
-#: The families, in a fixed order (their index places their seeds in the families split).
+#: The families, in a fixed order (their index places their seeds in the families split, and
+#: a dataset's ``families[seed % n]``): append a new family at the end, never reorder.
 FAMILIES = tuple(MODIFIERS) + ("combined",)
 
 #: Modifiers ``combined`` draws from (two to four of them; alleys set the scenario).
