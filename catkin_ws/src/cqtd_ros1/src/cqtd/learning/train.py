@@ -587,9 +587,8 @@ def _closed_loop_check(data_dirs: Sequence[str], n_tasks: int) -> Callable[[Chec
     checker accepts."""
     from cqtd.calibration import TeamGeometry, default_geometry
     from cqtd.checking.checker import check_plan
-    from cqtd.learning.dataset import DatasetConfig, load_shards, read_manifest
+    from cqtd.learning.dataset import DatasetConfig, generate_map, load_shards, read_manifest
     from cqtd.planning.diffusion import CQTDConfig, CQTDPlanner
-    from cqtd.terrain.generator import generate_tasks
 
     samples = []  # type: List[Tuple[int, int, int]]
     configs = []  # type: List[Tuple[DatasetConfig, TeamGeometry]]
@@ -605,7 +604,7 @@ def _closed_loop_check(data_dirs: Sequence[str], n_tasks: int) -> Callable[[Chec
     cases = []
     for d, seed in sorted({(d, s) for d, s, _ in wanted}):
         cfg, geom = configs[d]
-        emap, tasks = generate_tasks(seed, cfg.terrain_config(), cfg.tasks_per_map, geometry=geom)
+        emap, tasks, _ = generate_map(seed, cfg, geom)   # the dataset's own map (its family)
         cases += [(d, emap, t) for t in tasks if (d, seed, t.index) in wanted]
 
     def check(ckpt: Checkpoint) -> float:
