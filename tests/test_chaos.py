@@ -130,6 +130,8 @@ def test_chaos_case_passes(fast_run, case_id):
     assert case["checks"], case.get("error")
     assert case["passed"], "%s (%s): %s; logs in %s" % (
         case_id, case["fault"], "; ".join(failed) or case.get("error"), case.get("workdir"))
-    if case_id.startswith("kill_"):          # a kill case measured what it must
+    if case_id.startswith("kill_") and "no STOP" not in case["expected"]:
+        # a kill case that stops the team measured what it must (the trial logger's does not
+        # stop it: its checks are the recorder, the bag, the WARN and the gap)
         m = case["measures"]
         assert m["zero_s"] is not None and math.isfinite(m["zero_s"])
