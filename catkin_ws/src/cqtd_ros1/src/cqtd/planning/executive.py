@@ -19,6 +19,7 @@ from cqtd.calibration import TeamGeometry
 from cqtd.config import StrictModel
 from cqtd.io.task_file import Task
 from cqtd.planning.base import Plan, Planner, PlanResult
+from cqtd.team.cell_scan import warm_up
 from cqtd.team.constraints import check_segments
 from cqtd.terrain.elevation_map import ElevationMap
 from cqtd.tracking.progress import ProgressClock, ProgressConfig
@@ -91,6 +92,9 @@ class TransportExecutive:
         self.replans = 0
         self._last_plan_time = -math.inf
         self._replan_request = ""
+        # the path checks on a new map (map_blocks_remaining_path) run compiled loops: compile
+        # or load them now, not inside the clock's lock (0.35 s from numba's cache here)
+        warm_up()
 
     def plan_from(self, now: float, emap: ElevationMap, goal: Tuple[float, float, float],
                   robots_xy: np.ndarray, robot_yaw: np.ndarray,
