@@ -18,8 +18,9 @@ checks
   of a model that did not load);
 * **TF**: ``map -> <robot>/base_footprint`` for each robot, and each sensor message's frame
   (the IMU's ``frame_id``, the odometry's ``child_frame_id``) to the base;
-* **map**: the planner's map known under both robots where they stand (``describe_start``:
-  unknown terrain is named as such);
+* **map**: the planner's map known and clear under both robots and the payload where they
+  stand (the terrain rules of ``describe_start``; unknown terrain is named as such; the
+  mount distance of the fused poses is the payload monitor's to judge);
 * **e-stop**: ``/team/stop`` latches a STOP naming the operator and both robots' muxes go to
   ``stop`` with CHAMP's input at zero, then ``/team/clear_stop`` releases it (skipped with
   ``--no-estop``; refused while a transport is under way).
@@ -233,7 +234,13 @@ def check_map_under_start(robots: Sequence[str], geom, lis: Listener) -> List[Re
         return [Result("map under the team", False, "no /team/state (fused poses) heard")]
     xy = np.array([[[p.x, p.y] for p in state.robots]])
     yaw = np.array([[p.theta for p in state.robots]])
-    mask = int(evaluate_states(emap, geom, xy, yaw).violations[0])
+    # the terrain's rules only: the fused poses' mount distance (a few cm of estimate noise
+    # against a 0.03 m tolerance) is the payload monitor's to judge, not the map's
+    from cqtd.team.constraints import Violation
+
+    terrain = (1 << Violation.ROBOT_1_TERRAIN) | (1 << Violation.ROBOT_2_TERRAIN) | \
+        (1 << Violation.PAYLOAD_TERRAIN)
+    mask = int(evaluate_states(emap, geom, xy, yaw).violations[0]) & terrain
     known = float(np.isfinite(emap.elevation).mean())
     if mask:
         return [Result("map under the team", False, "where the team stands it is %s (map %.0f %% "
