@@ -9,8 +9,10 @@ node                core piece                                             rate
 mock_champ_node     ``cqtd.sim.go1.SimGo1`` per robot (lag, slip, noise,    50 Hz
                     drift; seeded)
 pose_ekf_node       the fused pose, see *Estimator* below                  50 Hz
-team_planner_node   ``cqtd.planning.executive.TransportExecutive``: the     20 Hz
-                    team's one ``ProgressClock`` (held on STOP)
+team_planner_node   ``cqtd.planning.transport.Transport``: the node's goal  20 Hz
+                    loop (waits for inputs, plans, the team's one
+                    ``ProgressClock`` held on STOP, replans, aborts on a
+                    latched STOP, done at the goal)
 tracker_node        ``cqtd.tracking.gate.TrackerGate`` per robot (the       30 Hz
                     node's own gate and ``BodyFrameTracker`` on
                     ``reference.sample_plan`` at the extrapolated ``t_ref``)
@@ -25,8 +27,12 @@ champ_bridge_node   ``cqtd.command.bridge.CommandBridge`` per robot         50 H
 
 At equal stamps the components run in the order of the table (the simulated robots first, so
 a command reaches the legs one bridge period later, as over ROS). Messages arrive instantly.
-The plan is executed as given: there are no replans (the benchmark judges the plan, not the
-replanner), and a latched STOP is never cleared (no operator).
+The goal loop is the node's own (``Transport``): the team plans once the monitor lets it move,
+and the plan it gets is the one under test; a replan the node would make (the team strayed
+more than ``replan_deviation``) asks ``replanner`` (the benchmark: the planner under test, with
+its time budget) from where the team stands, planned at once on the simulated clock; without
+a replanner the replan fails and the team holds, as the node does, until no replan is left
+and the goal aborts. A latched STOP aborts the goal and is never cleared (no operator).
 
 *Estimator*: by default (``estimator="complementary"``) a robot's fused pose is dead-reckoned
 on its leg odometry's motion and pulled by ``pose_gain`` toward each absolute pose measurement
@@ -45,6 +51,7 @@ clock done, both at the goal) within ``time_limit_factor x duration + time_limit
 Everything is deterministic per ``seed``.
 """
 
+import dataclasses
 import functools
 import math
 import os
@@ -64,9 +71,10 @@ from cqtd.estimation import planar
 from cqtd.estimation.config import EkfConfig
 from cqtd.estimation.ekf import PoseFilter
 from cqtd.io.task_file import Task
-from cqtd.planning.base import Plan, PlanResult
-from cqtd.planning.executive import ExecutiveConfig, TransportExecutive, payload_pose
-from cqtd.safety.monitor import PayloadMonitor, SafetyConfig, SafetyLevel
+from cqtd.planning.base import Plan, Planner, PlanResult
+from cqtd.planning.executive import payload_pose
+from cqtd.planning.transport import ABORTED, DONE, Decision, Transport, TransportConfig
+from cqtd.safety.monitor import PayloadMonitor, SafetyConfig
 from cqtd.sim.go1 import SimConfig, SimGo1, SimState
 from cqtd.team.constraints import Violation, describe, evaluate_states
 from cqtd.team.kinematics import closed_chain_robots
@@ -112,6 +120,11 @@ class ExecutionConfig(StrictModel):
                                  description="safety.yaml thresholds")
     safety_timeout: float = Field(0.3, gt=0.0, le=5.0,
                                   description="s, planner: an older verdict holds the clock")
+    # the planner's goal loop (planner.yaml: the same keys, bounds and defaults)
+    replan_deviation: float = TransportConfig.model_fields["replan_deviation"]
+    replan_cooldown: float = TransportConfig.model_fields["replan_cooldown"]
+    max_replans: int = TransportConfig.model_fields["max_replans"]
+    wait_for_inputs: float = TransportConfig.model_fields["wait_for_inputs"]
     mux: MuxConfig = Field(default_factory=MuxConfig, description="mux.yaml")
     bridge: BridgeConfig = Field(default_factory=BridgeConfig, description="bridge.yaml")
     calibration_dir: str = Field("", description="folder with <robot>.yaml (acceleration "
@@ -123,6 +136,18 @@ class ExecutionConfig(StrictModel):
     time_limit_extra_s: float = Field(20.0, ge=0.0, le=600.0, description="... + this, s")
     settle_s: float = Field(1.0, ge=0.0, le=10.0,
                             description="s simulated after the finish (or a STOP) before judging")
+
+    def transport_config(self, tol: Tolerances) -> TransportConfig:
+        """The planner node's config for this run: its goal loop's settings from here, the
+        goal tolerances SPEC 5.3's."""
+        return TransportConfig(goal_tolerance=tol.goal_xy_m,
+                               goal_yaw_tolerance_deg=math.degrees(tol.goal_yaw_rad),
+                               progress=self.progress, rate=self.planner_rate,
+                               pose_timeout=self.pose_timeout, safety_timeout=self.safety_timeout,
+                               replan_deviation=self.replan_deviation,
+                               replan_cooldown=self.replan_cooldown,
+                               max_replans=self.max_replans,
+                               wait_for_inputs=self.wait_for_inputs)
 
 
 @dataclass(frozen=True)
@@ -140,6 +165,8 @@ class ExecutionResult:
         finished: the progress clock completed the plan with the team at the goal.
         goal_error_m: the true payload's final xy distance from the goal, m.
         message: why it failed ("" on success).
+        replans: the replans the planner's goal loop made.
+        decisions: its changes of state (``cqtd.planning.transport.Decision``), in order.
     """
 
     success: bool
@@ -151,18 +178,8 @@ class ExecutionResult:
     finished: bool = False
     goal_error_m: float = float("nan")
     message: str = ""
-
-
-class _GivenPlan:
-    """A 'planner' that returns the plan under test (so the executive runs as in the node)."""
-
-    name = "given"
-
-    def __init__(self, plan: Plan):
-        self._plan = plan
-
-    def plan(self, emap, task, time_budget_s) -> PlanResult:
-        return PlanResult(True, self._plan, 0.0)
+    replans: int = 0
+    decisions: Tuple[Decision, ...] = ()
 
 
 class _Complementary:
@@ -237,11 +254,13 @@ def _period_times(rate: float):
 
 
 def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan, seed: int,
-                 config: Optional[ExecutionConfig] = None) -> ExecutionResult:
+                 config: Optional[ExecutionConfig] = None, replanner: Optional[Planner] = None,
+                 time_budget: Optional[float] = None) -> ExecutionResult:
     """Run ``plan`` for ``task`` closed-loop on ``emap`` (see the module docstring).
 
     The robots start where the task puts them (closed chain under the start payload pose, the
-    task's start headings), at rest, at simulated time 0.
+    task's start headings), at rest, at simulated time 0; the goal is sent then. Replans, if
+    the goal loop asks, go to ``replanner`` with ``time_budget`` s (None: planner.yaml's).
 
     Raises:
         ValueError: the plan has no states.
@@ -267,21 +286,18 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
         bridges.append(CommandBridge(cfg.bridge, limits[i], accel[i]))
         healths.append(ChampHealth(cfg.bridge.champ_timeout, cfg.bridge.require_imu))
     monitor = PayloadMonitor(cfg.safety, geom, emap)
-    executive = TransportExecutive(
-        ExecutiveConfig(goal_tolerance=tol.goal_xy_m,
-                        goal_yaw_tolerance_deg=math.degrees(tol.goal_yaw_rad),
-                        progress=cfg.progress),
-        geom, _GivenPlan(plan))  # type: ignore[arg-type]
+    transport = Transport(cfg.transport_config(tol), geom, None)
+    transport.on_map(0.0, emap)
+    transport.start(0.0, task.goal, time_budget, any_yaw=not task.goal_has_yaw)
+    plans = 0
 
     # Messages in flight (latest value and when it arrived, s).
     cmd_to_sim = [np.zeros(3), np.zeros(3)]            # bridge -> CHAMP cmd_vel
     fused: List[Optional[Pose2]] = [None, None]        # odometry/filtered
     fused_at: List[Optional[float]] = [None, None]
-    progress = None                                    # (t_ref, rate, done, received)
+    progress: Optional[Progress] = None                # /team/progress at the trackers
     track_err: List[Optional[Tuple[float, float]]] = [None, None]   # tracker/error
     mux_out: List[Optional[Tuple[Tuple[float, float, float], float]]] = [None, None]
-    safety: Optional[Tuple[float, int]] = None         # /team/safety at the planner
-    planned = False
     truth_xy: List[np.ndarray] = []
     truth_yaw: List[np.ndarray] = []
 
@@ -289,6 +305,7 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
     end = limit
     finished_at: Optional[float] = None
     stopped_at: Optional[float] = None
+    aborted_at: Optional[float] = None
     clocks = [_period_times(r) for r in (cfg.sim_rate, cfg.planner_rate, cfg.tracker_rate,
                                          cfg.monitor_rate, cfg.mux.rate, cfg.bridge.rate)]
     due = [next(c) for c in clocks]
@@ -311,31 +328,38 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
                 pose = estimators[i].update(s)
                 if pose is not None:
                     fused[i], fused_at[i] = pose, now
+                    transport.on_pose(i, now, *pose)      # odometry/filtered at the planner
             truth_xy.append(np.array([sims[0].pose[:2], sims[1].pose[:2]]))
             truth_yaw.append(np.array([sims[0].pose[2], sims[1].pose[2]]))
 
-        if fire[1]:                                    # team planner: the progress clock
-            fresh = all(a is not None and now - a <= cfg.pose_timeout for a in fused_at)
-            xy = np.array([fused[0][:2], fused[1][:2]]) if fresh else None  # type: ignore
-            if not planned and xy is not None:
-                yaw = np.array([fused[0][2], fused[1][2]])  # type: ignore[index]
-                executive.plan_from(now, emap, task.goal, xy, yaw)
-                planned = True
-            if planned:
-                stop = safety is None or now - safety[0] > cfg.safety_timeout \
-                    or safety[1] == SafetyLevel.STOP
-                step = executive.step(now, xy, hold=stop)
-                progress = (step.t_ref, step.rate, step.done, now)
-                if step.done and finished_at is None:
-                    finished_at = now
-                    end = min(end, now + cfg.settle_s)
+        if fire[1]:                                    # team planner: the goal loop
+            tick = transport.tick(now)
+            progress = Progress(tick.plan_id, tick.t_ref, tick.rate, tick.active, tick.done, now)
+            request = transport.request
+            if request is not None:       # planned at once (the node: in its worker)
+                if not request.replan:
+                    res = PlanResult(True, plan, 0.0)            # the plan under test
+                elif replanner is not None:
+                    res = replanner.plan(request.map, request.task, request.time_budget)
+                else:
+                    res = PlanResult(False, None, 0.0, "no replanner")
+                if res.success:
+                    plans += 1
+                transport.on_plan_result(now, request, res, "plan-%d" % plans)
+            if transport.state == DONE and finished_at is None:
+                finished_at = now
+                end = min(end, now + cfg.settle_s)
+            elif transport.state == ABORTED and aborted_at is None:
+                aborted_at = now
+                end = min(end, now + cfg.settle_s)
 
         if fire[2]:                                    # both trackers (tracker_node's gate)
-            # the planner node's /team/progress: active unless done (no teleop here)
-            prog = None if progress is None else Progress(
-                "plan", progress[0], progress[1], not progress[2], progress[2], progress[3])
+            # the planner node's /team/plan (the last published) and /team/progress
+            current = transport.executive.plan
+            pid = transport.plan_id if current is not None else None
             for i in range(2):
-                cmd, err, _ = trackers[i].compute(now, plan, "plan", prog, fused[i], fused_at[i])
+                cmd, err, _ = trackers[i].compute(now, current, pid, progress, fused[i],
+                                                  fused_at[i])
                 if math.isfinite(err):
                     track_err[i] = (err, now)
                 muxes[i].offer("auto", now, cmd)
@@ -345,7 +369,7 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
                     for e in track_err]
             status = monitor.update(now, fused, fused_at, [h.ok(now) for h in healths],
                                     [now, now], errs)
-            safety = (now, int(status.level))
+            transport.on_safety(now, int(status.level), status.latched, status.reasons)
             for m in muxes:
                 m.safety(now, status.level)
             if status.latched and stopped_at is None:
@@ -354,8 +378,9 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
 
         if fire[4]:                                    # command muxes
             for i in range(2):
-                v, _ = muxes[i].update(now)
+                v, source = muxes[i].update(now)
                 mux_out[i] = (v, now)
+                transport.on_mux(i, source)                 # mux/active at the planner
 
         if fire[5]:                                    # CHAMP bridges
             for i in range(2):
@@ -363,8 +388,14 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
                 cmd_to_sim[i] = bridges[i].update(now, None if out is None else out[0],
                                                   None if out is None else out[1])
 
-    return _judge(emap, geom, task, cfg, tol, np.array(truth_xy), np.array(truth_yaw),
-                  finished_at, stopped_at, limit, last)
+    verdict = _judge(emap, geom, task, cfg, tol, np.array(truth_xy), np.array(truth_yaw),
+                     finished_at, stopped_at, limit, last)
+    extra = {"replans": transport.executive.replans, "decisions": tuple(transport.decisions)}
+    if aborted_at is not None and stopped_at is None:   # a STOP is named by the verdict
+        extra["message"] = "; ".join(m for m in ("transport aborted at %.2f s: %s"
+                                                 % (aborted_at, transport.reason),
+                                                 verdict.message) if m)
+    return dataclasses.replace(verdict, **extra)
 
 
 def _judge(emap: ElevationMap, geom: TeamGeometry, task: Task, cfg: ExecutionConfig,

@@ -80,9 +80,13 @@ def payload_pose(robots_xy: np.ndarray) -> Tuple[float, float, float]:
 
 
 class TransportExecutive:
-    """One goal at a time: plan, follow with the shared clock, replan when needed."""
+    """One goal at a time: plan, follow with the shared clock, replan when needed.
 
-    def __init__(self, config: ExecutiveConfig, geometry: TeamGeometry, planner: Planner):
+    ``planner`` runs ``plan_from``; a driver that plans elsewhere (``cqtd.planning.transport``)
+    hands its results to ``adopt``."""
+
+    def __init__(self, config: ExecutiveConfig, geometry: TeamGeometry,
+                 planner: Optional[Planner]):
         self.cfg = config
         self.geom = geometry
         self.planner = planner
@@ -100,18 +104,35 @@ class TransportExecutive:
                   robots_xy: np.ndarray, robot_yaw: np.ndarray,
                   time_budget: Optional[float] = None) -> PlanResult:
         """Plan from the robots' current poses to the payload ``goal`` (x, y, psi; psi NaN =
-        any yaw). On success the plan becomes current and the clock restarts at ``now``."""
-        start = payload_pose(np.asarray(robots_xy, dtype=np.float64))
-        task = Task(start=start, goal=tuple(goal),  # type: ignore[arg-type]
-                    start_headings=(float(robot_yaw[0]), float(robot_yaw[1])))
+        any yaw) with this executive's planner. On success the plan becomes current and the
+        clock restarts at ``now``."""
+        task = self.task_from(robots_xy, robot_yaw, goal)
         result = self.planner.plan(emap, task, time_budget or self.cfg.time_budget)
+        self.adopt(now, now, goal, result)
+        return result
+
+    @staticmethod
+    def task_from(robots_xy: np.ndarray, robot_yaw: np.ndarray,
+                  goal: Tuple[float, float, float]) -> Task:
+        """The task from the robots' poses (start = their payload pose and headings) to
+        ``goal``."""
+        start = payload_pose(np.asarray(robots_xy, dtype=np.float64))
+        return Task(start=start, goal=tuple(goal),  # type: ignore[arg-type]
+                    start_headings=(float(robot_yaw[0]), float(robot_yaw[1])))
+
+    def adopt(self, requested_at: float, now: float, goal: Tuple[float, float, float],
+              result: PlanResult, replan: bool = False) -> None:
+        """A planning call's ``result`` for ``goal``, asked for at ``requested_at`` (the
+        cooldown counts from there; a pending replan request is settled): on success the plan
+        becomes current and the clock restarts at ``now``. ``replan``: count it as one."""
         self.goal = tuple(goal)  # type: ignore[assignment]
-        self._last_plan_time = now
+        self._last_plan_time = requested_at
         self._replan_request = ""
+        if replan:
+            self.replans += 1
         if result.success and result.plan is not None:
             self.plan = result.plan
             self.clock.reset(now, result.plan.duration)
-        return result
 
     def clear(self) -> None:
         self.plan = None
