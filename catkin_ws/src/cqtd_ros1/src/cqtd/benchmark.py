@@ -286,7 +286,7 @@ def _run_one(planner: Planner, emap: ElevationMap, geom: TeamGeometry, task: Tas
         from cqtd.execution import execute_plan
 
         run = execute_plan(emap, geom, task, res.plan, execution_seed(seed, task.index),
-                           execution)
+                           execution, replanner=planner, time_budget=budget)
         executed, exec_msg = run.success, run.message
     return Row(map_seed=seed, task=task.index, scenario=task.scenario, planner=planner.name,
                success=ok, planner_claimed=res.success, planning_time_s=res.planning_time_s,
