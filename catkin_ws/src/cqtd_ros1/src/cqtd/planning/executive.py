@@ -1,6 +1,7 @@
 """Running one transport: plan from where the team is, keep the shared clock, decide replans.
 
-``TransportExecutive`` is the ROS-free heart of the team planner node. ``plan_from`` turns the
+``TransportExecutive`` is the clock and replan policy under ``cqtd.planning.transport.Transport``
+(the goal loop the team planner node and the benchmark's closed loop run). ``plan_from`` turns the
 team's current fused poses into a task (start = the payload pose and the robots' headings as
 they are) and plans it; ``step`` advances the shared progress clock from the robots' lag behind
 their references and says when to replan: the team strayed from the plan, the map changed under
