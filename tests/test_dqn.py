@@ -15,7 +15,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from cqtd.checking.checker import check_plan  # noqa: E402
-from cqtd.learning import dqn_train  # noqa: E402
+from cqtd.learning import dqn_train, model_folder  # noqa: E402
 from cqtd.learning.dqn_train import (DQNTrainConfig, DQNTrainError, ReplayBuffer,  # noqa: E402
                                      td_loss, train)
 from cqtd.planning import dqn  # noqa: E402
@@ -214,10 +214,10 @@ def test_unreadable_config_is_named(model_dir):
 
 
 def test_default_model_dir_follows_the_environment(monkeypatch, tmp_path):
-    monkeypatch.delenv(dqn.MODELS_ENV, raising=False)
-    assert dqn.default_model_dir() == os.path.join(dqn.REPO_ROOT, "models", "dqn")
-    assert os.path.isdir(os.path.join(dqn.REPO_ROOT, "calibration"))
-    monkeypatch.setenv(dqn.MODELS_ENV, str(tmp_path))
+    monkeypatch.delenv(model_folder.MODELS_ENV, raising=False)
+    assert dqn.default_model_dir() == os.path.join(model_folder.REPO_ROOT, "models", "dqn")
+    assert os.path.isdir(os.path.join(model_folder.REPO_ROOT, "calibration"))
+    monkeypatch.setenv(model_folder.MODELS_ENV, str(tmp_path))
     assert dqn.default_model_dir() == os.path.join(str(tmp_path), "dqn")
     with pytest.raises(DQNModelError, match=re.escape(str(tmp_path))):
         DQNPlanner(None)
@@ -352,7 +352,7 @@ def test_tiny_training_run_writes_a_loadable_model(tiny_run, geom):
 
 def test_resume_continues_the_counts(tiny_run, tmp_path):
     result, _, run = tiny_run
-    state = torch.load(os.path.join(run, dqn_train.STATE_FILE), weights_only=True)
+    state = torch.load(os.path.join(run, model_folder.STATE_FILE), weights_only=True)
     assert json.loads(state["counters"])["env_steps"] == 240
     # continue a copy of that run to 320 steps
     copy = str(tmp_path / "run")

@@ -9,27 +9,27 @@
                       for loading)
 
 ``load_checkpoint`` needs no dataset; every problem is a ``CheckpointError`` naming the file and
-what is wrong with it.
+what is wrong with it. The folder's common parts are written and read by
+``cqtd.learning.model_folder``.
 """
 
-import json
 import os
 from dataclasses import dataclass
 from typing import Any, Dict
 
 import torch
-from pydantic import Field, ValidationError
+from pydantic import Field
 
 from cqtd.config import StrictModel
-from cqtd.io.atomic import replacing, write_text_atomic
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser
+from cqtd.learning.model_folder import (load_weights, read_card, read_folder_config,
+                                        write_model_folder)
 from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig
 
 #: The folder layout version this code writes and reads.
 FORMAT = "cqtd-diffusion/1"
-MODEL_FILE, CONFIG_FILE, NORMALIZER_FILE, CARD_FILE = (
-    "model.pt", "config.json", "normalizer.json", "card.md")
+NORMALIZER_FILE = "normalizer.json"
 
 
 class CheckpointError(ValueError):
@@ -72,38 +72,13 @@ class Checkpoint:
 def save_checkpoint(folder: str, model: torch.nn.Module, config: CheckpointConfig,
                     normalizer: Normalizer, card: str = "") -> None:
     """Write the checkpoint folder (created if needed); each file is replaced atomically."""
-    if config.format != FORMAT:
-        raise CheckpointError("cannot write format %r; this code writes %r"
-                              % (config.format, FORMAT))
-    os.makedirs(folder, exist_ok=True)
-    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    with replacing(os.path.join(folder, MODEL_FILE)) as tmp:
-        torch.save(state, tmp)
-    write_text_atomic(os.path.join(folder, CONFIG_FILE), config.model_dump_json(indent=2) + "\n")
-    normalizer.save(os.path.join(folder, NORMALIZER_FILE))
-    write_text_atomic(os.path.join(folder, CARD_FILE), card)
+    write_model_folder(folder, model, config, FORMAT, card, CheckpointError,
+                       extra=[(NORMALIZER_FILE, normalizer.save)])
 
 
 def read_config(folder: str) -> CheckpointConfig:
     """config.json of a checkpoint folder, validated."""
-    path = os.path.join(folder, CONFIG_FILE)
-    if not os.path.isfile(path):
-        raise CheckpointError("%s: missing (every checkpoint has one)" % path)
-    try:
-        with open(path) as f:
-            data = json.load(f)
-    except (OSError, ValueError) as err:
-        raise CheckpointError("%s: not readable JSON (%s)" % (path, err)) from err
-    if not isinstance(data, dict):
-        raise CheckpointError("%s: expected a JSON object" % path)
-    if data.get("format") != FORMAT:
-        raise CheckpointError("%s: unknown format version %r; this code reads %r"
-                              % (path, data.get("format"), FORMAT))
-    try:
-        return CheckpointConfig.model_validate(data)
-    except ValidationError as err:
-        raise CheckpointError("%s: invalid config: %s" % (path, " ".join(str(err).split())))\
-            from err
+    return read_folder_config(folder, CheckpointConfig, FORMAT, CheckpointError, "checkpoint")
 
 
 def load_checkpoint(folder: str, device="cpu") -> Checkpoint:
@@ -123,30 +98,8 @@ def load_checkpoint(folder: str, device="cpu") -> Checkpoint:
         raise CheckpointError("%s: channels %s do not match config.json's %s"
                               % (norm_path, normalizer.channel_names, config.model.channel_names))
 
-    model_path = os.path.join(folder, MODEL_FILE)
-    if not os.path.isfile(model_path):
-        raise CheckpointError("%s: missing (the weights)" % model_path)
-    try:
-        state = torch.load(model_path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises RuntimeError, UnpicklingError, EOFError, ...
-        raise CheckpointError("%s: corrupt or not a state_dict (%s: %s)"
-                              % (model_path, type(err).__name__, err)) from err
-    if not isinstance(state, dict):
-        raise CheckpointError("%s: holds a %s, expected a state_dict"
-                              % (model_path, type(state).__name__))
-    model = TrajectoryDenoiser(config.model)
-    try:
-        model.load_state_dict(state, strict=True)
-    except RuntimeError as err:
-        raise CheckpointError("%s does not match the architecture in %s: %s"
-                              % (model_path, CONFIG_FILE, " ".join(str(err).split()))) from err
+    model = load_weights(folder, TrajectoryDenoiser(config.model), CheckpointError)
     model.to(device).eval()
-
-    card_path = os.path.join(folder, CARD_FILE)
-    card = ""
-    if os.path.isfile(card_path):
-        with open(card_path) as f:
-            card = f.read()
     return Checkpoint(folder=folder, config=config, model=model,
                       schedule=DiffusionSchedule(config.schedule), normalizer=normalizer,
-                      card=card)
+                      card=read_card(folder))

@@ -57,9 +57,10 @@ from pydantic import Field, ValidationError, model_validator
 from cqtd.calibration import TeamGeometry, default_geometry
 from cqtd.checking.checker import check_plan
 from cqtd.config import StrictModel
-from cqtd.io.atomic import replacing
 from cqtd.io.task_file import Task
-from cqtd.planning.dqn import (MODEL_FILE, N_ACTIONS, N_FEATURES, DQNConfig,
+from cqtd.learning.model_folder import (MODEL_FILE, RunFolder, capture_rng, mean_or_na,
+                                        model_card, restore_rng)
+from cqtd.planning.dqn import (N_ACTIONS, N_FEATURES, DQNConfig,
                                DQNPlanner, MDPConfig, NetworkConfig, QNetwork, TeamStates,
                                goal_errors, make_states, observe, patch_tensor, save_model,
                                snap_to_goal, successors)
@@ -68,7 +69,6 @@ from cqtd.team.kinematics import closed_chain_robots
 from cqtd.terrain.elevation_map import ElevationMap
 from cqtd.terrain.generator import TerrainConfig, TerrainGenerationError, generate_tasks
 
-STATE_FILE, LOG_FILE = "train_state.pt", "train_log.jsonl"
 #: Settings a resumed run may change (the rest must match the saved state's).
 RESUMABLE = frozenset({"env_steps", "checkpoint_every", "log_every", "eval_every", "val_maps",
                        "final_val_maps", "val_budget_s"})
@@ -425,54 +425,52 @@ def _rate(ev: Dict[str, Any]) -> str:
 def _card(cfg: DQNTrainConfig, result: TrainResult, command: str, params: int, weight_bytes: int
           ) -> str:
     fe = result.final_eval
-    lines = [
-        "# DQN baseline model card", "",
-        "Deep Q-network planner `dqn` (paper Table I, ref. [12]): a greedy rollout of Q(s, a)",
-        "over the team's payload pose with %d discrete team-frame actions (cqtd.planning.dqn)."
-        % N_ACTIONS,
-        "", "## Model",
-        "- parameters: %d; model.pt %d bytes" % (params, weight_bytes),
-        "- observation: %d x %d height patch at %.2f m (relative to the team, +-%.1f m, "
+    model = [
+        "parameters: %d; model.pt %d bytes" % (params, weight_bytes),
+        "observation: %d x %d height patch at %.2f m (relative to the team, +-%.1f m, "
         "unknown masked) + %d features" % (cfg.mdp.patch_cells, cfg.mdp.patch_cells,
                                            cfg.mdp.patch_resolution_m, cfg.mdp.height_clip_m,
                                            N_FEATURES),
-        "- actions: step %.2f m, turn %.0f deg, formation switch; conv widths %s, hidden %d, "
+        "actions: step %.2f m, turn %.0f deg, formation switch; conv widths %s, hidden %d, "
         "dueling head" % (cfg.mdp.step_m, cfg.mdp.turn_deg, cfg.network.conv_channels,
-                          cfg.network.hidden_dim),
-        "", "## Training run",
-        "- command: `%s`" % command,
-        "- env steps: %d; episodes: %d; gradient updates: %d (batch %d)%s"
+                          cfg.network.hidden_dim)]
+    run = [
+        "command: `%s`" % command,
+        "env steps: %d; episodes: %d; gradient updates: %d (batch %d)%s"
         % (result.env_steps, result.episodes, result.updates, cfg.batch_size,
            "; stopped early by the wall-time limit" if result.stopped_early else ""),
-        "- DQN: Double-DQN target, Huber loss, Adam lr %g, gamma %g, replay %d, target copy "
+        "DQN: Double-DQN target, Huber loss, Adam lr %g, gamma %g, replay %d, target copy "
         "every %d updates, epsilon %.2f -> %.2f over %.0f %% of the run, seed %d"
         % (cfg.lr, cfg.gamma, cfg.buffer_size, cfg.target_update_every, cfg.eps_start,
            cfg.eps_end, 100 * cfg.eps_fraction, cfg.seed),
-        "- maps: generate_tasks with seeds drawn from [0, %d) (%.0f %% gentle 10 m maps), "
+        "maps: generate_tasks with seeds drawn from [0, %d) (%.0f %% gentle 10 m maps), "
         "%d episodes in lockstep per map, a new map every %d steps"
         % (cfg.train_seed_limit, 100 * cfg.gentle_map_prob, cfg.n_envs, cfg.map_switch_steps),
-        "- wall time: %.0f s (%.1f min), all runs of it together" % (result.wall_s,
-                                                                     result.wall_s / 60.0),
-        "- hardware: %s" % _hardware(),
-        "", "## Results (measured at the end of training; greedy rollout, checked by check_plan)",
-        "- validation, default terrain (seeds %s, first task each, %.0f s budget): %s"
+        "wall time: %.0f s (%.1f min), all runs of it together" % (result.wall_s,
+                                                                   result.wall_s / 60.0),
+        "hardware: %s" % _hardware()]
+    results = [
+        "validation, default terrain (seeds %s, first task each, %.0f s budget): %s"
         % (_span(fe.get("default_seeds")), cfg.val_budget_s, _rate(fe.get("default", {}))),
-        "- validation, gentle terrain (seeds %s): %s" % (_span(fe.get("gentle_seeds")),
-                                                         _rate(fe.get("gentle", {}))),
-        "- flat 8 m map, 4 m straight task: %s" % fe.get("flat", "not measured"),
-        "- training loss (Huber), mean of the first / last log interval: %s / %s"
-        % (_fmt(result.losses[:1]), _fmt(result.losses[-1:])),
-        "- the held-out test maps (seeds >= %d) were not used; run the benchmark for them."
-        % TEST_SEEDS_FROM, ""]
-    return "\n".join(lines)
+        "validation, gentle terrain (seeds %s): %s" % (_span(fe.get("gentle_seeds")),
+                                                       _rate(fe.get("gentle", {}))),
+        "flat 8 m map, 4 m straight task: %s" % fe.get("flat", "not measured"),
+        "training loss (Huber), mean of the first / last log interval: %s / %s"
+        % (mean_or_na(result.losses[:1]), mean_or_na(result.losses[-1:])),
+        "the held-out test maps (seeds >= %d) were not used; run the benchmark for them."
+        % TEST_SEEDS_FROM]
+    return model_card(
+        "DQN baseline model card",
+        ["Deep Q-network planner `dqn` (paper Table I, ref. [12]): a greedy rollout of Q(s, a)",
+         "over the team's payload pose with %d discrete team-frame actions (cqtd.planning.dqn)."
+         % N_ACTIONS],
+        [("Model", model), ("Training run", run),
+         ("Results (measured at the end of training; greedy rollout, checked by check_plan)",
+          results)])
 
 
 def _span(seeds: Optional[List[int]]) -> str:
     return "%d-%d" % (seeds[0], seeds[-1]) if seeds else "none"
-
-
-def _fmt(values: List[float]) -> str:
-    return "%.4f" % float(np.mean(values)) if values else "n/a"
 
 
 def _flat_check(net: QNetwork, config: DQNConfig, geom: TeamGeometry, budget_s: float) -> str:
@@ -503,22 +501,16 @@ def train(cfg: DQNTrainConfig, out_dir: str, run_dir: str, resume: bool = False,
 
     geom = geom or default_geometry()
     os.makedirs(run_dir, exist_ok=True)
-    state_path = os.path.join(run_dir, STATE_FILE)
-    log_path = os.path.join(run_dir, LOG_FILE)
+    run = RunFolder(run_dir, DQNTrainError, flag="--run-dir")
     config_json = cfg.model_dump_json(exclude={"env_steps"})
-    state = None
-    if resume and os.path.isfile(state_path):
-        try:
-            state = torch.load(state_path, map_location="cpu", weights_only=True)
-        except Exception as err:
-            raise DQNTrainError("%s: cannot resume, unreadable (%s); delete it to start afresh"
-                                % (state_path, err)) from err
+    state = run.load_state() if resume else None
+    if state is not None:
         if _fixed(json.loads(state.get("config", "{}"))) != _fixed(json.loads(config_json)):
             raise DQNTrainError("%s: trained with another config (only %s may change); use "
                                 "another run dir or start afresh"
-                                % (state_path, ", ".join(sorted(RESUMABLE))))
-    elif os.path.isfile(log_path):
-        os.remove(log_path)  # a fresh start: the old run's log goes with its state
+                                % (run.state_path, ", ".join(sorted(RESUMABLE))))
+    else:
+        run.clear_log()
 
     torch.manual_seed(cfg.seed)
     online = QNetwork(cfg.mdp, cfg.network)
@@ -532,8 +524,7 @@ def train(cfg: DQNTrainConfig, out_dir: str, run_dir: str, resume: bool = False,
         online.load_state_dict(state["online"])
         target.load_state_dict(state["target"])
         optimizer.load_state_dict(state["optimizer"])
-        rng.bit_generator.state = json.loads(state["numpy_rng"])
-        torch.set_rng_state(state["torch_rng"])
+        restore_rng(state, numpy_rng=rng)
         counters = json.loads(state["counters"])
         history = json.loads(state["history"])
     model_config = DQNConfig(mdp=cfg.mdp, network=cfg.network)
@@ -546,16 +537,12 @@ def train(cfg: DQNTrainConfig, out_dir: str, run_dir: str, resume: bool = False,
 
     def save_state() -> None:
         counters["wall_s"] = wall()
-        with replacing(state_path) as tmp:
-            torch.save({"online": online.state_dict(), "target": target.state_dict(),
-                        "optimizer": optimizer.state_dict(),
-                        "numpy_rng": json.dumps(rng.bit_generator.state),
-                        "torch_rng": torch.get_rng_state(), "counters": json.dumps(counters),
-                        "history": json.dumps(history), "config": config_json}, tmp)
+        run.save_state(dict(capture_rng(numpy_rng=rng), online=online.state_dict(),
+                            target=target.state_dict(), optimizer=optimizer.state_dict(),
+                            counters=json.dumps(counters), history=json.dumps(history),
+                            config=config_json))
 
-    def log(record: Dict[str, Any]) -> None:
-        with open(log_path, "a") as f:
-            f.write(json.dumps(record) + "\n")
+    log = run.log
 
     def new_env() -> BatchEnv:
         seed = int(rng.integers(cfg.train_seed_limit))
@@ -706,9 +693,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             base["env_steps"] = args.env_steps
         cfg = DQNTrainConfig.model_validate(base)
         args.run_dir = args.run_dir or os.path.join(args.out, "run")
-        if not args.resume and os.path.isfile(os.path.join(args.run_dir, STATE_FILE)):
-            raise DQNTrainError("%s holds a training state; pass --resume or choose another "
-                                "--run-dir" % args.run_dir)
+        RunFolder(args.run_dir, DQNTrainError, flag="--run-dir").refuse_overwrite(args.resume)
         command = "python -m cqtd.learning.dqn_train " + " ".join(argv)
         result = train(cfg, args.out, args.run_dir, resume=args.resume,
                        progress=not args.no_progress, max_minutes=args.max_minutes,

@@ -51,16 +51,17 @@ import torch.nn.functional as F
 from pydantic import Field, ValidationError
 
 from cqtd.config import StrictModel
-from cqtd.io.atomic import replacing
 from cqtd.learning.checkpoint import (Checkpoint, CheckpointConfig, CheckpointError,
                                       ConditionConfig, load_checkpoint, read_config,
                                       save_checkpoint)
 from cqtd.learning.model import ModelConfig, TrajectoryDenoiser, parameter_counts
+from cqtd.learning.model_folder import (RunFolder, capture_rng, mean_or_na, model_card,
+                                        restore_rng)
 from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig, start_goal_pins
 from cqtd.learning.trajectory import mirror_samples
 
-STATE_FILE, LOG_FILE, MODEL_DIR = "train_state.pt", "train_log.jsonl", "model"
+MODEL_DIR = "model"
 KEYS = ("height", "start", "goal", "traj")
 
 
@@ -231,70 +232,62 @@ def validation_loss(model, schedule: DiffusionSchedule, data: Dict[str, torch.Te
     return total / count
 
 
-def _save_atomic(obj, path: str) -> None:
-    with replacing(path) as tmp:
-        torch.save(obj, tmp)
-
-
 def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainResult,
           world: int, wall_s: float) -> str:
     first = result.losses[:20]
     last = result.losses[-20:]
     val = result.val_losses[-1] if result.val_losses else None
     m = config.model
-    lines = [
-        "# CQTD diffusion model card", "",
-        "Conditional diffusion model eps_theta(S_k, k | c) of CQTD (paper section III, Eqs. 1, 8):",
-        "a ResNet-18-structured height-map encoder and a FiLM-conditioned temporal 1-D U-Net.", "",
-        "## Data",
-        "- training samples: %d; validation samples: %d" % (n_train, n_val),
-        "- augmentation: %s" % ("each training sample also mirrored (x -> -x, the robots' "
-                                "roles swapped): %d in all" % (2 * n_train) if config.mirror
-                                else "none"),
-        "- trajectory: L = %d states x C = %d channels (%s), local frame"
+    data = [
+        "training samples: %d; validation samples: %d" % (n_train, n_val),
+        "augmentation: %s" % ("each training sample also mirrored (x -> -x, the robots' "
+                              "roles swapped): %d in all" % (2 * n_train) if config.mirror
+                              else "none"),
+        "trajectory: L = %d states x C = %d channels (%s), local frame"
         % (m.horizon, m.channels, ", ".join(m.channel_names)),
-        "- height map: %d x %d cells over %.1f m, %d channels (elevation, unknown mask)"
+        "height map: %d x %d cells over %.1f m, %d channels (elevation, unknown mask)"
         % (m.map_size, m.map_size, config.condition.window_m, m.map_channels),
-        "- normalisation: trajectory %s (cos/sin unscaled), elevation mean-std"
-        % config.normalizer_mode, "",
-        "## Model",
-        "- parameters: %d (map encoder %d, U-Net %d)" % counts,
-        "- encoder width %d, map code %d, pose embedding %d, step embedding %d"
+        "normalisation: trajectory %s (cos/sin unscaled), elevation mean-std"
+        % config.normalizer_mode]
+    model = [
+        "parameters: %d (map encoder %d, U-Net %d)" % counts,
+        "encoder width %d, map code %d, pose embedding %d, step embedding %d"
         % (m.encoder_width, m.map_code_dim, m.pose_embed_dim, m.step_embed_dim),
-        "- U-Net widths %s, kernel %d, GroupNorm groups %d" % (m.down_dims, m.kernel_size,
-                                                                m.n_groups),
-        "- schedule: K = %d (%s), default sampling: %d DDIM steps, eta %g (the `cqtd` "
+        "U-Net widths %s, kernel %d, GroupNorm groups %d" % (m.down_dims, m.kernel_size,
+                                                              m.n_groups),
+        "schedule: K = %d (%s), default sampling: %d DDIM steps, eta %g (the `cqtd` "
         "planner's `inference_steps` sets its own)"
         % (config.schedule.num_train_steps, config.schedule.beta_schedule,
-           config.schedule.num_inference_steps, config.schedule.eta), "",
-        "## Training run",
-        "- steps: %d (this run from step %d), batch %d per process x %d process(es)"
+           config.schedule.num_inference_steps, config.schedule.eta)]
+    run = [
+        "steps: %d (this run from step %d), batch %d per process x %d process(es)"
         % (result.step, result.start_step, config.batch_size, world),
-        "- initial weights: %s" % ("the EMA model of `%s` (its normaliser kept)"
-                                   % result.init_from if result.init_from else "random"),
-        "- objective: %s" % ("progressive distillation of the initial model's %d-step DDIM "
-                             "sampler into %d steps" % (2 * config.distill_to, config.distill_to)
-                             if config.distill_to else "Eq. 1 (noise prediction)"),
-        "- Adam lr %g, weight decay %g, grad clip %g, EMA decay %g, seed %d"
+        "initial weights: %s" % ("the EMA model of `%s` (its normaliser kept)"
+                                 % result.init_from if result.init_from else "random"),
+        "objective: %s" % ("progressive distillation of the initial model's %d-step DDIM "
+                           "sampler into %d steps" % (2 * config.distill_to, config.distill_to)
+                           if config.distill_to else "Eq. 1 (noise prediction)"),
+        "Adam lr %g, weight decay %g, grad clip %g, EMA decay %g, seed %d"
         % (config.lr, config.weight_decay, config.grad_clip, config.ema_decay, config.seed),
-        "- device: %s; this run: %.0f s wall, %.2f steps/s" % (result.device, wall_s,
-                                                              result.steps_per_s), "",
-        "## Results",
-        "- training loss (Eq. 1), mean of the first 20 steps: %s; of the last 20: %s"
-        % (_fmt(first), _fmt(last)),
-        "- validation loss of the EMA model: %s" % (
+        "device: %s; this run: %.0f s wall, %.2f steps/s" % (result.device, wall_s,
+                                                            result.steps_per_s)]
+    results = [
+        "training loss (Eq. 1), mean of the first 20 steps: %s; of the last 20: %s"
+        % (mean_or_na(first), mean_or_na(last)),
+        "validation loss of the EMA model: %s" % (
             "%.4f at step %d" % (val[1], val[0]) if val else "not measured"),
-        "- closed-loop check (validation tasks planned validly by samples + guidance alone, "
+        "closed-loop check (validation tasks planned validly by samples + guidance alone, "
         "no repair, no fallback): %s" % (
             ", ".join("%.0f%% at step %d" % (100 * r, st) for st, r in result.closed_loop)
             if result.closed_loop else "not run"),
-        "- planning success on the held-out test tasks: see the benchmark section below "
-        "(copied from `cqtd benchmark` results) and the README.", ""]
-    return "\n".join(lines)
-
-
-def _fmt(values: Sequence[float]) -> str:
-    return "%.4f" % float(np.mean(values)) if len(values) else "n/a"
+        "planning success on the held-out test tasks: see the benchmark section below "
+        "(copied from `cqtd benchmark` results) and the README."]
+    return model_card(
+        "CQTD diffusion model card",
+        ["Conditional diffusion model eps_theta(S_k, k | c) of CQTD (paper section III, Eqs. 1, "
+         "8):", "a ResNet-18-structured height-map encoder and a FiLM-conditioned temporal 1-D "
+         "U-Net."],
+        [("Data", data), ("Model", model), ("Training run", run), ("Results", results)])
 
 
 # ----------------------------------------------------------------------------- training
@@ -408,19 +401,14 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
         except ValueError as err:
             raise TrainError("mirror: %s" % err) from err
         train_samples = {k: np.concatenate([train_samples[k], mirrored[k]]) for k in KEYS}
-    state_path = os.path.join(out_dir, STATE_FILE)
-    state = None
-    if resume and os.path.isfile(state_path):
-        try:
-            state = torch.load(state_path, map_location="cpu", weights_only=True)
-        except Exception as err:
-            raise TrainError("%s: cannot resume, unreadable (%s); delete it to start afresh"
-                             % (state_path, err)) from err
+    run = RunFolder(out_dir, TrainError)
+    state = run.load_state() if resume else None
+    if state is not None:
         saved = {"model": state["model_config"], "schedule": state["schedule_config"]}
         now = {"model": config.model.model_dump_json(), "schedule": config.schedule.model_dump_json()}
         if saved != now:
             raise TrainError("%s: trained with another model or schedule config; use another "
-                             "out dir, or start afresh without resume" % state_path)
+                             "out dir, or start afresh without resume" % run.state_path)
         normalizer = Normalizer.from_dict(json.loads(state["normalizer"]))
         init_from = state.get("init_from", "")
     # the init-from model starts a fresh run; a distillation run needs it as its teacher too
@@ -451,9 +439,7 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
         start_step = int(state["step"])
         losses = list(state["losses"])
         val_losses = [(int(s), float(v)) for s, v in state["val_losses"]]
-        gen.set_state(state["generator"][rank] if rank < len(state["generator"])
-                      else state["generator"][0])
-        torch.set_rng_state(state["torch_rng"])
+        restore_rng(state, generator=gen, rank=rank)
 
     net = model
     if world > 1:
@@ -475,9 +461,8 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
     cfg_record = CheckpointConfig(model=config.model, schedule=config.schedule,
                                   condition=config.condition, training=training)
     os.makedirs(out_dir, exist_ok=True)
-    log_path = os.path.join(out_dir, LOG_FILE)
-    if state is None and rank == 0 and os.path.isfile(log_path):
-        os.remove(log_path)  # a fresh start: the old run's log goes with its state
+    if state is None and rank == 0:
+        run.clear_log()
     result = TrainResult(checkpoint_dir=os.path.join(out_dir, MODEL_DIR), start_step=start_step,
                          step=start_step, losses=losses, val_losses=val_losses,
                          device=str(device), init_from=init_from or "")
@@ -487,14 +472,14 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
         result.step = step
         result.steps_per_s = (step - start_step) / max(time.monotonic() - t0, 1e-9)
         if rank == 0:
-            _save_atomic({"step": step, "model": model.state_dict(), "ema": ema.state_dict(),
-                          "optimizer": optimizer.state_dict(), "generator": [gen.get_state()],
-                          "torch_rng": torch.get_rng_state(), "losses": list(losses),
-                          "val_losses": [list(v) for v in val_losses],
-                          "model_config": config.model.model_dump_json(),
-                          "schedule_config": config.schedule.model_dump_json(),
-                          "normalizer": json.dumps(normalizer.to_dict()),
-                          "init_from": result.init_from}, state_path)
+            run.save_state(dict(capture_rng(generators=[gen]), step=step,
+                                model=model.state_dict(), ema=ema.state_dict(),
+                                optimizer=optimizer.state_dict(), losses=list(losses),
+                                val_losses=[list(v) for v in val_losses],
+                                model_config=config.model.model_dump_json(),
+                                schedule_config=config.schedule.model_dump_json(),
+                                normalizer=json.dumps(normalizer.to_dict()),
+                                init_from=result.init_from))
             card = _card(config, counts, n_train, n_val, result, world, time.monotonic() - t0)
             save_checkpoint(result.checkpoint_dir, ema, cfg_record, normalizer, card)
         if world > 1:
@@ -533,9 +518,7 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
                                 config.seed + 7919, device, loss=loss_fn)
             val_losses.append((done, v))
             if rank == 0:
-                with open(log_path, "a") as f:
-                    f.write(json.dumps({"step": done, "train_loss": float(np.mean(since_val)),
-                                        "val_loss": v}) + "\n")
+                run.log({"step": done, "train_loss": float(np.mean(since_val)), "val_loss": v})
             since_val = []
         if (closed_loop is not None and rank == 0 and config.closed_loop_every
                 and (done % config.closed_loop_every == 0 or done == config.steps)):
@@ -543,8 +526,7 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
                               schedule=schedule, normalizer=normalizer, card="")
             rate = float(closed_loop(ckpt))
             result.closed_loop.append((done, rate))
-            with open(log_path, "a") as f:
-                f.write(json.dumps({"step": done, "closed_loop_valid": rate}) + "\n")
+            run.log({"step": done, "closed_loop_valid": rate})
             bar.write("step %d: closed-loop check, %.0f%% of validation tasks planned validly"
                       % (done, 100.0 * rate))
             model.train()
@@ -734,9 +716,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         base["model"] = model
         base.setdefault("condition", _dataset_condition(args.data))
         config = TrainConfig.model_validate(base)
-        if not args.resume and os.path.isfile(os.path.join(args.out, STATE_FILE)):
-            raise TrainError("%s holds a training state; pass --resume or choose another --out"
-                             % args.out)
+        RunFolder(args.out, TrainError).refuse_overwrite(args.resume)
         check = None
         with_manifest = [d for d in args.data if os.path.isfile(os.path.join(d, "manifest.json"))]
         if config.closed_loop_every and val_samples is not None and with_manifest:

@@ -38,7 +38,6 @@ The model is a folder a person can read (``<repo>/models/dqn`` by default, or
 Every problem loading it is a ``DQNModelError`` naming the file.
 """
 
-import json
 import math
 import os
 import time
@@ -49,14 +48,14 @@ from typing import Any, Callable, Dict, List, Optional, Set, Tuple
 import numpy as np
 import torch
 import torch.nn as nn
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
 from cqtd.angles import angle_diff, wrap_angle
 from cqtd.calibration import TeamGeometry
 from cqtd.checking.checker import check_plan
 from cqtd.config import StrictModel
-from cqtd.io.atomic import replacing, write_text_atomic
 from cqtd.io.task_file import Task
+from cqtd.learning import model_folder
 from cqtd.planning.base import Plan, PlanResult, PlanningFailure, timed_plan
 from cqtd.team.constraints import (check_segments, describe_start, evaluate_states,
                                    interpolate_segments)
@@ -66,10 +65,6 @@ from cqtd.terrain.elevation_map import ElevationMap
 
 #: The folder layout version this code writes and reads.
 FORMAT = "cqtd-dqn/1"
-MODEL_FILE, CONFIG_FILE, CARD_FILE = "model.pt", "config.json", "card.md"
-#: The repository root (this file is catkin_ws/src/cqtd_ros1/src/cqtd/planning/dqn.py).
-REPO_ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), *([".."] * 6)))
-MODELS_ENV = "CQTD_MODELS_DIR"
 
 
 class DQNModelError(ValueError):
@@ -366,42 +361,18 @@ def snap_to_goal(emap: ElevationMap, geom: TeamGeometry, mdp: MDPConfig, states:
 
 def default_model_dir() -> str:
     """``$CQTD_MODELS_DIR/dqn`` when that variable is set, else ``<repo>/models/dqn``."""
-    root = os.environ.get(MODELS_ENV)
-    return os.path.join(root, "dqn") if root else os.path.join(REPO_ROOT, "models", "dqn")
+    return model_folder.default_model_dir("dqn")
 
 
 def save_model(folder: str, net: nn.Module, config: DQNConfig, card: str = "") -> None:
     """Write a DQN model folder (created if needed); each file is replaced atomically."""
-    if config.format != FORMAT:
-        raise DQNModelError("cannot write format %r; this code writes %r"
-                            % (config.format, FORMAT))
-    os.makedirs(folder, exist_ok=True)
-    with replacing(os.path.join(folder, MODEL_FILE)) as tmp:
-        torch.save({k: v.detach().cpu() for k, v in net.state_dict().items()}, tmp)
-    write_text_atomic(os.path.join(folder, CONFIG_FILE), config.model_dump_json(indent=2) + "\n")
-    write_text_atomic(os.path.join(folder, CARD_FILE), card)
+    model_folder.write_model_folder(folder, net, config, FORMAT, card, DQNModelError)
 
 
 def read_config(folder: str) -> DQNConfig:
     """config.json of a DQN model folder, validated."""
-    path = os.path.join(folder, CONFIG_FILE)
-    if not os.path.isfile(path):
-        raise DQNModelError("%s: missing (every DQN model folder has one)" % path)
-    try:
-        with open(path) as f:
-            data = json.load(f)
-    except (OSError, ValueError) as err:
-        raise DQNModelError("%s: not readable JSON (%s)" % (path, err)) from err
-    if not isinstance(data, dict):
-        raise DQNModelError("%s: expected a JSON object" % path)
-    if data.get("format") != FORMAT:
-        raise DQNModelError("%s: unknown format version %r; this code reads %r"
-                            % (path, data.get("format"), FORMAT))
-    try:
-        return DQNConfig.model_validate(data)
-    except ValidationError as err:
-        raise DQNModelError("%s: invalid config: %s" % (path, " ".join(str(err).split())))\
-            from err
+    return model_folder.read_folder_config(folder, DQNConfig, FORMAT, DQNModelError,
+                                           "DQN model folder")
 
 
 def load_model(folder: str) -> Tuple[QNetwork, DQNConfig]:
@@ -410,22 +381,7 @@ def load_model(folder: str) -> Tuple[QNetwork, DQNConfig]:
         raise DQNModelError("%s: no such DQN model folder (train one with "
                             "`python -m cqtd.learning.dqn_train --out %s`)" % (folder, folder))
     config = read_config(folder)
-    path = os.path.join(folder, MODEL_FILE)
-    if not os.path.isfile(path):
-        raise DQNModelError("%s: missing (the weights)" % path)
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises RuntimeError, UnpicklingError, EOFError, ...
-        raise DQNModelError("%s: corrupt or not a state_dict (%s: %s)"
-                            % (path, type(err).__name__, err)) from err
-    if not isinstance(state, dict):
-        raise DQNModelError("%s: holds a %s, expected a state_dict" % (path, type(state).__name__))
-    net = QNetwork(config.mdp, config.network)
-    try:
-        net.load_state_dict(state, strict=True)
-    except RuntimeError as err:
-        raise DQNModelError("%s does not match the architecture in %s: %s"
-                            % (path, CONFIG_FILE, " ".join(str(err).split()))) from err
+    net = model_folder.load_weights(folder, QNetwork(config.mdp, config.network), DQNModelError)
     return net.eval(), config
 
 
