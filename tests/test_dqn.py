@@ -18,12 +18,14 @@ from cqtd.checking.checker import check_plan  # noqa: E402
 from cqtd.learning import dqn_train, model_folder  # noqa: E402
 from cqtd.learning.dqn_train import (DQNTrainConfig, DQNTrainError, ReplayBuffer,  # noqa: E402
                                      td_loss, train)
-from cqtd.planning import dqn  # noqa: E402
 from cqtd.planning.base import Planner, PlanResult  # noqa: E402
-from cqtd.planning.dqn import (FORMAT, N_ACTIONS, N_FEATURES, Action, DQNConfig,  # noqa: E402
-                               DQNModelError, DQNPlanner, MDPConfig, NetworkConfig,
-                               QNetwork, load_model, make_states, observe, patch_tensor,
-                               save_model, snap_to_goal, successors)
+from cqtd.planning.dqn.actions import N_ACTIONS, N_FEATURES, Action  # noqa: E402
+from cqtd.planning.dqn.folder import (FORMAT, DQNConfig, DQNModelError,  # noqa: E402
+                                      default_model_dir, load_model, save_model)
+from cqtd.planning.dqn.mdp import (MDPConfig, make_states, observe,  # noqa: E402
+                                   snap_to_goal, successors)
+from cqtd.planning.dqn.network import NetworkConfig, QNetwork, patch_tensor  # noqa: E402
+from cqtd.planning.dqn.planner import DQNPlanner  # noqa: E402
 
 from team_maps import build_map, straight_task  # noqa: E402
 
@@ -215,10 +217,10 @@ def test_unreadable_config_is_named(model_dir):
 
 def test_default_model_dir_follows_the_environment(monkeypatch, tmp_path):
     monkeypatch.delenv(model_folder.MODELS_ENV, raising=False)
-    assert dqn.default_model_dir() == os.path.join(model_folder.REPO_ROOT, "models", "dqn")
+    assert default_model_dir() == os.path.join(model_folder.REPO_ROOT, "models", "dqn")
     assert os.path.isdir(os.path.join(model_folder.REPO_ROOT, "calibration"))
     monkeypatch.setenv(model_folder.MODELS_ENV, str(tmp_path))
-    assert dqn.default_model_dir() == os.path.join(str(tmp_path), "dqn")
+    assert default_model_dir() == os.path.join(str(tmp_path), "dqn")
     with pytest.raises(DQNModelError, match=re.escape(str(tmp_path))):
         DQNPlanner(None)
 

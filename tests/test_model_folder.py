@@ -13,7 +13,7 @@ from cqtd.learning import model_folder  # noqa: E402
 from cqtd.learning.model_folder import (RunFolder, capture_rng, load_weights,  # noqa: E402
                                         mean_or_na, model_card, read_card, read_folder_config,
                                         restore_rng, write_model_folder)
-from cqtd.planning.dqn import DQNConfig, DQNModelError, FORMAT  # noqa: E402
+from cqtd.planning.dqn.folder import FORMAT, DQNConfig, DQNModelError  # noqa: E402
 
 
 class Oops(ValueError):

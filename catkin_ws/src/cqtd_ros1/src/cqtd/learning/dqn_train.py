@@ -1,5 +1,5 @@
 """Training of the ``dqn`` baseline (the paper's ref. [12]): deep Q-learning over the MDP of
-``cqtd.planning.dqn`` on generated terrains.
+``cqtd.planning.dqn.mdp`` on generated terrains.
 
 Standard DQN (Mnih et al.) with a Double-DQN target (van Hasselt et al.):
 y = r + gamma (1 - done) Q_target(s', argmax_a Q(s', a)), Huber loss on Q(s, a) - y, Adam,
@@ -26,7 +26,7 @@ smaller and gentler (``gentle_terrain``).
 
 Folders:
 
-    OUT/          the model (``cqtd.planning.dqn``: model.pt, config.json, card.md), written
+    OUT/          the model (``cqtd.planning.dqn.folder``: model.pt, config.json, card.md), written
                   at the end of the run
     RUN/train_state.pt   weights, target, optimiser, counters, RNG states, history
                   (torch.save, loads with weights_only=True), replaced every
@@ -60,10 +60,12 @@ from cqtd.config import StrictModel
 from cqtd.io.task_file import Task
 from cqtd.learning.model_folder import (MODEL_FILE, RunFolder, capture_rng, mean_or_na,
                                         model_card, restore_rng)
-from cqtd.planning.dqn import (N_ACTIONS, N_FEATURES, DQNConfig,
-                               DQNPlanner, MDPConfig, NetworkConfig, QNetwork, TeamStates,
-                               goal_errors, make_states, observe, patch_tensor, save_model,
-                               snap_to_goal, successors)
+from cqtd.planning.dqn.actions import N_ACTIONS, N_FEATURES
+from cqtd.planning.dqn.folder import DQNConfig, save_model
+from cqtd.planning.dqn.mdp import (MDPConfig, TeamStates, goal_errors, make_states, observe,
+                                   snap_to_goal, successors)
+from cqtd.planning.dqn.network import NetworkConfig, QNetwork, patch_tensor
+from cqtd.planning.dqn.planner import DQNPlanner
 from cqtd.team.constraints import evaluate_states
 from cqtd.team.kinematics import closed_chain_robots
 from cqtd.terrain.elevation_map import ElevationMap

@@ -65,7 +65,7 @@ def _named(planner: Planner, name: str) -> Planner:
 
 
 def _dqn_config(settings: Dict[str, Any]):
-    from cqtd.planning.dqn import DQNPlannerConfig
+    from cqtd.planning.dqn.planner import DQNPlannerConfig
     rest = dict(settings)
     model_dir = rest.pop("model_dir", None)
     if model_dir is not None and not isinstance(model_dir, str):
@@ -75,7 +75,7 @@ def _dqn_config(settings: Dict[str, Any]):
 
 
 def _dqn(geometry: TeamGeometry, config) -> Planner:
-    from cqtd.planning.dqn import DQNPlanner
+    from cqtd.planning.dqn.planner import DQNPlanner
     model_dir, cfg = config
     return DQNPlanner(geometry, model_dir, cfg)
 
