@@ -218,3 +218,49 @@ def test_valid_start_on_a_slope_is_not_rejected(tmp_path, capsys, geom):
     rc = main(["plan", "--tasks", path, "--out", str(tmp_path / "p.json")])
     err = capsys.readouterr().err
     assert rc == 0, err
+
+
+# ----------------------------------------------------------------------------- subcommand plumbing
+#: Per subcommand, an option its own --help names (the pass-through ones: their program's).
+HELP_OPTION = {"terrain": "--family", "plan": "--planner-settings", "check": "plan",
+               "show": "--task", "benchmark": "--feasibility-budget", "dataset": "--horizon",
+               "train": "--distill-to", "train-dqn": "--run-dir", "report": "trial",
+               "calibrate": "--measured", "preflight": "--no-estop"}
+
+
+def test_every_subcommand_is_covered_here():
+    from cqtd.cli import build_parser
+
+    usage = build_parser().format_usage()
+    listed = usage[usage.index("{") + 1:usage.index("}")].split(",")
+    assert sorted(listed) == sorted(HELP_OPTION)
+
+
+@pytest.mark.parametrize("name", sorted(HELP_OPTION))
+def test_each_subcommands_help(name, capfd):
+    """``cqtd NAME --help`` (and ``cqtd NAME -- --help`` for the pass-through ones) is the help
+    of the program that takes NAME's options, exit 0."""
+    from cqtd.cli import PASS_THROUGH
+
+    for argv in ([name, "--help"], [name, "-h"]) + (([name, "--", "--help"],)
+                                                    if name in PASS_THROUGH else ()):
+        with pytest.raises(SystemExit) as exit_:
+            rc = main(argv)
+            raise SystemExit(rc)  # preflight runs in its own interpreter and returns its code
+        assert exit_.value.code in (0, None), argv
+        out = capfd.readouterr().out
+        assert "usage:" in out and HELP_OPTION[name] in out, (argv, out)
+
+
+def test_pass_through_splits_after_the_subcommand():
+    from cqtd.cli import split_pass_through
+
+    assert split_pass_through(["train-dqn", "--out", "X"]) == (["train-dqn"], ["--out", "X"])
+    assert split_pass_through(["--calibration", "c", "train", "--", "-h"]) == (
+        ["--calibration", "c", "train"], ["-h"])
+    assert split_pass_through(["--cal=c", "calibrate", "b.bag", "--out=f"]) == (
+        ["--cal=c", "calibrate"], ["b.bag", "--out=f"])
+    assert split_pass_through(["plan", "--tasks", "t"]) == (["plan", "--tasks", "t"], None)
+    assert split_pass_through(["--calibration", "train", "plan"]) == (
+        ["--calibration", "train", "plan"], None)          # a folder named train
+    assert split_pass_through([]) == ([], None)

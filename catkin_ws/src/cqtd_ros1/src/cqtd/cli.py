@@ -3,13 +3,17 @@
 Bad input -- a missing or malformed file, NaN starts, a start in collision, an unknown
 planner -- is one line on stderr ("cqtd: error: ...") and exit code 2, never a traceback.
 ``cqtd check`` exits 1 when a plan is invalid.
+
+``train``, ``train-dqn``, ``calibrate`` and ``preflight`` hand everything after their name, as
+given, to their own program's parser (``cqtd train --help`` is the trainer's help; a leading
+``--`` is dropped).
 """
 
 import argparse
 import json
 import os
 import sys
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 from cqtd.benchmark import TEST_FIRST_SEED
 from cqtd.calibration import DEFAULT_CALIBRATION_DIR, CalibrationError, TeamGeometry
@@ -17,6 +21,14 @@ from cqtd.calibration import DEFAULT_CALIBRATION_DIR, CalibrationError, TeamGeom
 
 class CliError(Exception):
     """A user error: printed as one line, exit code 2."""
+
+
+#: Subcommands whose arguments belong to another program's parser -> the attribute of the
+#: parsed arguments that carries them.
+PASS_THROUGH = {"train": "train_args", "train-dqn": "train_args",
+                "calibrate": "calibrate_args", "preflight": "preflight_args"}
+#: The top-level options that take a value (before the subcommand).
+_VALUE_OPTIONS = ("--calibration",)
 
 
 def _geometry(args) -> TeamGeometry:
@@ -412,15 +424,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="address of a running Ray cluster (e.g. 10.0.0.5:6379 or auto); empty:"
                         " start a local Ray instance for this run")
     d.set_defaults(func=cmd_dataset)
-    tr = sub.add_parser("train", help="train the diffusion planner (options: cqtd train -- -h)",
+    tr = sub.add_parser("train", help="train the diffusion planner (options: cqtd train --help)",
                         add_help=False)
-    tr.add_argument("train_args", nargs=argparse.REMAINDER,
-                    help="--data DIR --out DIR --steps N --batch B [--resume] ...")
     tr.set_defaults(func=cmd_train)
-    tq = sub.add_parser("train-dqn", help="train the dqn baseline (options: cqtd train-dqn -- -h)",
-                        add_help=False)
-    tq.add_argument("train_args", nargs=argparse.REMAINDER,
-                    help="--out DIR [--env-steps N] [--max-minutes M] [--resume] ...")
+    tq = sub.add_parser("train-dqn", help="train the dqn baseline (options: cqtd train-dqn "
+                                          "--help)", add_help=False)
     tq.set_defaults(func=cmd_train_dqn)
     rp = sub.add_parser("report", help="a logged trial (or a folder of them) as an HTML page "
                                        "with plots and a JSON summary (no ROS needed)")
@@ -428,18 +436,30 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default=None, help="folder for the report (default: beside it)")
     rp.set_defaults(func=cmd_report)
     ca = sub.add_parser("calibrate", help="fit a robot's lag, velocity scale and yaw-rate bias "
-                                          "from a calibration run's bag (cqtd calibrate -- -h)",
+                                          "from a calibration run's bag (cqtd calibrate --help)",
                         add_help=False)
-    ca.add_argument("calibrate_args", nargs=argparse.REMAINDER,
-                    help="RUN.bag --robot NAME [--measured TOPIC] [--out FILE]")
     ca.set_defaults(func=cmd_calibrate)
     pf = sub.add_parser("preflight", help="is the running graph ready for a field trial? "
                                           "(topics, clocks, calibration, model, TF, map, "
-                                          "e-stop; cqtd preflight -- -h)", add_help=False)
-    pf.add_argument("preflight_args", nargs=argparse.REMAINDER,
-                    help="[--robots go1_a go1_b] [--window 3] [--no-estop] [--json FILE]")
+                                          "e-stop; cqtd preflight --help)", add_help=False)
     pf.set_defaults(func=cmd_preflight)
     return p
+
+
+def split_pass_through(argv: List[str]) -> Tuple[List[str], Optional[List[str]]]:
+    """``argv`` up to and including a ``PASS_THROUGH`` subcommand, and everything after it as
+    given (a leading ``--`` dropped); ``(argv, None)`` when the subcommand is another one."""
+    i = 0
+    while i < len(argv) and argv[i].startswith("-") and argv[i] != "--":
+        option = argv[i]
+        if "=" not in option and len(option) > 2 and any(
+                name.startswith(option) for name in _VALUE_OPTIONS):
+            i += 1  # its value (argparse takes abbreviations too)
+        i += 1
+    if i >= len(argv) or argv[i] not in PASS_THROUGH:
+        return argv, None
+    rest = argv[i + 1:]
+    return argv[:i + 1], rest[1:] if rest[:1] == ["--"] else rest
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -451,15 +471,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     from cqtd.terrain.generator import TerrainGenerationError
 
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
-    if args.command in ("train", "train-dqn"):   # what follows belongs to the trainer
-        args.train_args = extra + list(args.train_args)
-    elif args.command == "calibrate":
-        args.calibrate_args = extra + list(args.calibrate_args)
-    elif args.command == "preflight":
-        args.preflight_args = extra + list(args.preflight_args)
-    elif extra:
-        parser.error("unrecognized arguments: %s" % " ".join(extra))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    head, rest = split_pass_through(argv)
+    args = parser.parse_args(head)
+    if rest is not None:
+        setattr(args, PASS_THROUGH[args.command], rest)
     try:
         return args.func(args)
     except (CliError, CalibrationError, TaskFileError, PlanFileError, MapError,
