@@ -44,8 +44,9 @@ def test_families_run_scores_family_by_family(geom, tmp_path):
 
 def test_cli_families_flag(tmp_path, capsys):
     out = str(tmp_path / "b")
-    assert main(["benchmark", "--planners", "never_there", "--families", "ramps"]) == 2
-    capsys.readouterr()
+    assert main(["benchmark", "--planners", "never_there", "--families", "ramps",
+                 "--out", out]) == 2
+    assert "never_there" in capsys.readouterr().err
     assert main(["benchmark", "--planners", "astar", "--families", "swamp", "--out", out]) == 2
     assert "unknown terrain family swamp" in capsys.readouterr().err
     assert main(["benchmark", "--planners", "astar", "--families", "goal_yaw", "--maps", "1",

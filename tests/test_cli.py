@@ -2,6 +2,7 @@
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -264,3 +265,88 @@ def test_pass_through_splits_after_the_subcommand():
     assert split_pass_through(["--calibration", "train", "plan"]) == (
         ["--calibration", "train", "plan"], None)          # a folder named train
     assert split_pass_through([]) == ([], None)
+
+
+def _repository_files():
+    """(path, size, mtime) of every file in the repository but its environment, build outputs
+    and Python caches."""
+    from cqtd.learning.model_folder import REPO_ROOT
+
+    skip = {".git", ".venv", "__pycache__", ".pytest_cache", "catkin_ws/build", "catkin_ws/devel",
+            "catkin_ws/install"}
+    out = set()
+    for root, dirs, files in os.walk(REPO_ROOT):
+        dirs[:] = [d for d in dirs if d not in skip
+                   and os.path.relpath(os.path.join(root, d), REPO_ROOT) not in skip]
+        for f in files:
+            st = os.stat(os.path.join(root, f))
+            out.add((os.path.relpath(os.path.join(root, f), REPO_ROOT), st.st_size,
+                     st.st_mtime_ns))
+    return out
+
+
+@pytest.fixture
+def tiny_dataset(tmp_path_factory):
+    """A 2-map dataset (seed 9 is a validation map) of 8 m maps, horizon 16, 16 x 16 cells."""
+    from cqtd.learning.dataset import DatasetConfig, build_dataset
+
+    folder = str(tmp_path_factory.mktemp("data"))
+    build_dataset(folder, DatasetConfig(
+        first_seed=8, n_maps=2, tasks_per_map=2, horizon=16, window_m=8.0, window_cells=16,
+        maps_per_shard=2, time_budget_s=60.0,
+        terrain={"size_m": 8.0, "resolution": 0.1, "start_goal_distance_m": [3.0, 5.0],
+                 "scenario_mix": [["open", 1.0]]}), workers=1, progress=False)
+    return folder
+
+
+def test_train_and_train_dqn_write_only_where_asked(tmp_path, monkeypatch, capsys, tiny_dataset):
+    """The smallest real runs of ``cqtd train-dqn --out X`` and ``cqtd train`` from a folder
+    outside the repository: their options reach the trainers, the model and the run state go
+    under X, and nothing in the repository is added or changed."""
+    from cqtd.learning.checkpoint import load_checkpoint
+    from cqtd.planning.dqn.folder import load_model
+
+    torch = pytest.importorskip("torch")
+    threads = torch.get_num_threads()
+    monkeypatch.chdir(tmp_path)
+    before = _repository_files()
+    dqn_cfg = tmp_path / "dqn.json"
+    dqn_cfg.write_text(json.dumps({
+        "mdp": {"patch_cells": 16}, "network": {"conv_channels": [4], "feature_dim": 8,
+                                                "hidden_dim": 16},
+        "n_envs": 4, "map_switch_steps": 10, "tasks_per_map": 1, "learning_starts": 20,
+        "batch_size": 8, "train_every": 2, "log_every": 20, "checkpoint_every": 20,
+        "eval_every": 10 ** 6, "val_maps": 0, "final_val_maps": 0, "val_budget_s": 0.5}))
+    try:
+        assert main(["train-dqn", "--out", "dqn_model", "--env-steps", "40", "--config",
+                     str(dqn_cfg), "--no-progress"]) == 0, capsys.readouterr().err
+    finally:
+        torch.set_num_threads(threads)
+    net, config = load_model(str(tmp_path / "dqn_model"))
+    assert config.training["env_steps"] == 40 and config.network.conv_channels == [4]
+    assert (tmp_path / "dqn_model" / "run" / "train_state.pt").is_file()
+    assert "--out dqn_model --env-steps 40" in (tmp_path / "dqn_model" / "card.md").read_text()
+    # a second run into the same folder is refused, not overwritten
+    assert main(["train-dqn", "--out", "dqn_model", "--config", str(dqn_cfg)]) == 2
+    assert "pass --resume or choose another --run-dir" in capsys.readouterr().err
+
+    tiny = {"encoder_width": 4, "map_code_dim": 16, "pose_embed_dim": 16, "step_embed_dim": 16,
+            "down_dims": [16, 32], "n_groups": 4}
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(json.dumps({"model": tiny, "val_every": 2, "closed_loop_every": 0}))
+    assert main(["train", "--data", tiny_dataset, "--out", "diffusion_run", "--steps", "2",
+                 "--batch", "2", "--config", str(cfg), "--no-progress"]) == 0, \
+        capsys.readouterr().err
+    ckpt = load_checkpoint(str(tmp_path / "diffusion_run" / "model"))
+    assert ckpt.config.training["steps"] == 2 and ckpt.config.model.horizon == 16
+    assert (tmp_path / "diffusion_run" / "train_state.pt").is_file()
+    assert _repository_files() == before
+
+
+def test_benchmark_needs_its_out_folder(tmp_path, monkeypatch, capsys):
+    """No default folder (it was results/benchmark under whatever folder it ran in, the
+    repository's own results/ from its root)."""
+    monkeypatch.chdir(tmp_path)
+    assert_one_line_error(capsys, main(["benchmark", "--maps", "1", "--tasks-per-map", "1"]),
+                          "--out DIR is required")
+    assert list(tmp_path.iterdir()) == []

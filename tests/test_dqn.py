@@ -389,23 +389,3 @@ def test_training_never_draws_test_seeds():
         dqn_train._val_seeds(cfg, cfg.final_val_maps, True)
     assert len(set(seeds)) == len(seeds) and min(seeds) >= cfg.train_seed_limit
     assert max(seeds) < dqn_train.TEST_SEEDS_FROM
-
-
-def test_the_run_folder_defaults_beside_the_model_not_in_the_repository(tmp_path, monkeypatch):
-    """cqtd train-dqn --out X: its options reach the trainer, and the state goes to X/run."""
-    from cqtd.cli import main as cli_main
-
-    seen = {}
-
-    def fake_train(cfg, out, run_dir, resume=False, **kw):
-        seen.update(out=out, run_dir=run_dir)
-        raise SystemExit(0)
-
-    from cqtd.learning import dqn_train
-
-    monkeypatch.setattr(dqn_train, "train", fake_train)
-    try:
-        cli_main(["train-dqn", "--out", str(tmp_path / "m"), "--env-steps", "10"])
-    except SystemExit:
-        pass
-    assert seen["out"] == str(tmp_path / "m") and seen["run_dir"] == str(tmp_path / "m" / "run")

@@ -6,7 +6,9 @@ planner -- is one line on stderr ("cqtd: error: ...") and exit code 2, never a t
 
 ``train``, ``train-dqn``, ``calibrate`` and ``preflight`` hand everything after their name, as
 given, to their own program's parser (``cqtd train --help`` is the trainer's help; a leading
-``--`` is dropped).
+``--`` is dropped). Nothing is written into the repository unless a path there is given: every
+subcommand that writes takes its output path as a required argument (``cqtd report`` and
+``cqtd calibrate`` write beside their input).
 """
 
 import argparse
@@ -212,6 +214,9 @@ def cmd_benchmark(args) -> int:
         with open(os.path.join(args.report, "table.md")) as f:
             print(f.read())
         return 0
+    if not args.out:
+        raise CliError("benchmark: --out DIR is required (the results folder; nothing is "
+                       "written into the repository unless DIR is there)")
     geom = _geometry(args)
     if args.workers < 1:
         raise CliError("--workers must be at least 1, got %d" % args.workers)
@@ -379,7 +384,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--feasibility-budget", type=float, default=120.0,
                    help="s for the astar re-run that settles unsolved tasks' feasibility "
                         "(0: no re-run; unsolved tasks stay unknown)")
-    b.add_argument("--out", default="results/benchmark")
+    b.add_argument("--out", default="",
+                   help="results folder to write (required unless --report; e.g. "
+                        "results/table1 for the README's table)")
     b.add_argument("--workers", type=int, default=1,
                    help="processes, one map at a time each (default 1: in this process)")
     b.add_argument("--execute-planners", default="",
@@ -397,8 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_benchmark)
 
     d = sub.add_parser("dataset", help="expert (astar) dataset for the diffusion planner")
-    d.add_argument("--out", required=True, help="dataset folder (shards + manifest.json); "
-                                                "rerun to resume")
+    d.add_argument("--out", required=True, help="dataset folder to write (required: shards + "
+                                                "manifest.json); rerun to resume")
     d.add_argument("--first-seed", type=int, default=0, help="first map seed (< 1,000,000)")
     d.add_argument("--maps", type=int, default=100)
     d.add_argument("--tasks-per-map", type=int, default=10)
@@ -424,11 +431,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="address of a running Ray cluster (e.g. 10.0.0.5:6379 or auto); empty:"
                         " start a local Ray instance for this run")
     d.set_defaults(func=cmd_dataset)
-    tr = sub.add_parser("train", help="train the diffusion planner (options: cqtd train --help)",
-                        add_help=False)
+    tr = sub.add_parser("train", help="train the diffusion planner: --data DIR --out DIR "
+                                      "(required; options: cqtd train --help)", add_help=False)
     tr.set_defaults(func=cmd_train)
-    tq = sub.add_parser("train-dqn", help="train the dqn baseline (options: cqtd train-dqn "
-                                          "--help)", add_help=False)
+    tq = sub.add_parser("train-dqn", help="train the dqn baseline: --out DIR (required; the "
+                                          "training state goes to DIR/run; options: cqtd "
+                                          "train-dqn --help)", add_help=False)
     tq.set_defaults(func=cmd_train_dqn)
     rp = sub.add_parser("report", help="a logged trial (or a folder of them) as an HTML page "
                                        "with plots and a JSON summary (no ROS needed)")
@@ -436,8 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default=None, help="folder for the report (default: beside it)")
     rp.set_defaults(func=cmd_report)
     ca = sub.add_parser("calibrate", help="fit a robot's lag, velocity scale and yaw-rate bias "
-                                          "from a calibration run's bag (cqtd calibrate --help)",
-                        add_help=False)
+                                          "from a calibration run's bag, written beside it "
+                                          "(cqtd calibrate --help)", add_help=False)
     ca.set_defaults(func=cmd_calibrate)
     pf = sub.add_parser("preflight", help="is the running graph ready for a field trial? "
                                           "(topics, clocks, calibration, model, TF, map, "
