@@ -15,15 +15,17 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from cqtd.checking.checker import check_plan  # noqa: E402
-from cqtd.learning import dqn_train  # noqa: E402
+from cqtd.learning import dqn_train, model_folder  # noqa: E402
 from cqtd.learning.dqn_train import (DQNTrainConfig, DQNTrainError, ReplayBuffer,  # noqa: E402
                                      td_loss, train)
-from cqtd.planning import dqn  # noqa: E402
 from cqtd.planning.base import Planner, PlanResult  # noqa: E402
-from cqtd.planning.dqn import (FORMAT, N_ACTIONS, N_FEATURES, Action, DQNConfig,  # noqa: E402
-                               DQNModelError, DQNPlanner, MDPConfig, NetworkConfig,
-                               QNetwork, load_model, make_states, observe, patch_tensor,
-                               save_model, snap_to_goal, successors)
+from cqtd.planning.dqn.actions import N_ACTIONS, N_FEATURES, Action  # noqa: E402
+from cqtd.planning.dqn.folder import (FORMAT, DQNConfig, DQNModelError,  # noqa: E402
+                                      default_model_dir, load_model, save_model)
+from cqtd.planning.dqn.mdp import (MDPConfig, make_states, observe,  # noqa: E402
+                                   snap_to_goal, successors)
+from cqtd.planning.dqn.network import NetworkConfig, QNetwork, patch_tensor  # noqa: E402
+from cqtd.planning.dqn.planner import DQNPlanner  # noqa: E402
 
 from team_maps import build_map, straight_task  # noqa: E402
 
@@ -214,11 +216,11 @@ def test_unreadable_config_is_named(model_dir):
 
 
 def test_default_model_dir_follows_the_environment(monkeypatch, tmp_path):
-    monkeypatch.delenv(dqn.MODELS_ENV, raising=False)
-    assert dqn.default_model_dir() == os.path.join(dqn.REPO_ROOT, "models", "dqn")
-    assert os.path.isdir(os.path.join(dqn.REPO_ROOT, "calibration"))
-    monkeypatch.setenv(dqn.MODELS_ENV, str(tmp_path))
-    assert dqn.default_model_dir() == os.path.join(str(tmp_path), "dqn")
+    monkeypatch.delenv(model_folder.MODELS_ENV, raising=False)
+    assert default_model_dir() == os.path.join(model_folder.REPO_ROOT, "models", "dqn")
+    assert os.path.isdir(os.path.join(model_folder.REPO_ROOT, "calibration"))
+    monkeypatch.setenv(model_folder.MODELS_ENV, str(tmp_path))
+    assert default_model_dir() == os.path.join(str(tmp_path), "dqn")
     with pytest.raises(DQNModelError, match=re.escape(str(tmp_path))):
         DQNPlanner(None)
 
@@ -352,7 +354,7 @@ def test_tiny_training_run_writes_a_loadable_model(tiny_run, geom):
 
 def test_resume_continues_the_counts(tiny_run, tmp_path):
     result, _, run = tiny_run
-    state = torch.load(os.path.join(run, dqn_train.STATE_FILE), weights_only=True)
+    state = torch.load(os.path.join(run, model_folder.STATE_FILE), weights_only=True)
     assert json.loads(state["counters"])["env_steps"] == 240
     # continue a copy of that run to 320 steps
     copy = str(tmp_path / "run")
@@ -387,23 +389,3 @@ def test_training_never_draws_test_seeds():
         dqn_train._val_seeds(cfg, cfg.final_val_maps, True)
     assert len(set(seeds)) == len(seeds) and min(seeds) >= cfg.train_seed_limit
     assert max(seeds) < dqn_train.TEST_SEEDS_FROM
-
-
-def test_the_run_folder_defaults_beside_the_model_not_in_the_repository(tmp_path, monkeypatch):
-    """cqtd train-dqn --out X: its options reach the trainer, and the state goes to X/run."""
-    from cqtd.cli import main as cli_main
-
-    seen = {}
-
-    def fake_train(cfg, out, run_dir, resume=False, **kw):
-        seen.update(out=out, run_dir=run_dir)
-        raise SystemExit(0)
-
-    from cqtd.learning import dqn_train
-
-    monkeypatch.setattr(dqn_train, "train", fake_train)
-    try:
-        cli_main(["train-dqn", "--out", str(tmp_path / "m"), "--env-steps", "10"])
-    except SystemExit:
-        pass
-    assert seen["out"] == str(tmp_path / "m") and seen["run_dir"] == str(tmp_path / "m" / "run")

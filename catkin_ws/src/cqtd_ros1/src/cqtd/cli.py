@@ -3,13 +3,19 @@
 Bad input -- a missing or malformed file, NaN starts, a start in collision, an unknown
 planner -- is one line on stderr ("cqtd: error: ...") and exit code 2, never a traceback.
 ``cqtd check`` exits 1 when a plan is invalid.
+
+``train``, ``train-dqn``, ``calibrate`` and ``preflight`` hand everything after their name, as
+given, to their own program's parser (``cqtd train --help`` is the trainer's help; a leading
+``--`` is dropped). Nothing is written into the repository unless a path there is given: every
+subcommand that writes takes its output path as a required argument (``cqtd report`` and
+``cqtd calibrate`` write beside their input).
 """
 
 import argparse
 import json
 import os
 import sys
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 from cqtd.benchmark import TEST_FIRST_SEED
 from cqtd.calibration import DEFAULT_CALIBRATION_DIR, CalibrationError, TeamGeometry
@@ -17,6 +23,14 @@ from cqtd.calibration import DEFAULT_CALIBRATION_DIR, CalibrationError, TeamGeom
 
 class CliError(Exception):
     """A user error: printed as one line, exit code 2."""
+
+
+#: Subcommands whose arguments belong to another program's parser -> the attribute of the
+#: parsed arguments that carries them.
+PASS_THROUGH = {"train": "train_args", "train-dqn": "train_args",
+                "calibrate": "calibrate_args", "preflight": "preflight_args"}
+#: The top-level options that take a value (before the subcommand).
+_VALUE_OPTIONS = ("--calibration",)
 
 
 def _geometry(args) -> TeamGeometry:
@@ -200,6 +214,9 @@ def cmd_benchmark(args) -> int:
         with open(os.path.join(args.report, "table.md")) as f:
             print(f.read())
         return 0
+    if not args.out:
+        raise CliError("benchmark: --out DIR is required (the results folder; nothing is "
+                       "written into the repository unless DIR is there)")
     geom = _geometry(args)
     if args.workers < 1:
         raise CliError("--workers must be at least 1, got %d" % args.workers)
@@ -367,7 +384,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--feasibility-budget", type=float, default=120.0,
                    help="s for the astar re-run that settles unsolved tasks' feasibility "
                         "(0: no re-run; unsolved tasks stay unknown)")
-    b.add_argument("--out", default="results/benchmark")
+    b.add_argument("--out", default="",
+                   help="results folder to write (required unless --report; e.g. "
+                        "results/table1 for the README's table)")
     b.add_argument("--workers", type=int, default=1,
                    help="processes, one map at a time each (default 1: in this process)")
     b.add_argument("--execute-planners", default="",
@@ -385,8 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_benchmark)
 
     d = sub.add_parser("dataset", help="expert (astar) dataset for the diffusion planner")
-    d.add_argument("--out", required=True, help="dataset folder (shards + manifest.json); "
-                                                "rerun to resume")
+    d.add_argument("--out", required=True, help="dataset folder to write (required: shards + "
+                                                "manifest.json); rerun to resume")
     d.add_argument("--first-seed", type=int, default=0, help="first map seed (< 1,000,000)")
     d.add_argument("--maps", type=int, default=100)
     d.add_argument("--tasks-per-map", type=int, default=10)
@@ -412,15 +431,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="address of a running Ray cluster (e.g. 10.0.0.5:6379 or auto); empty:"
                         " start a local Ray instance for this run")
     d.set_defaults(func=cmd_dataset)
-    tr = sub.add_parser("train", help="train the diffusion planner (options: cqtd train -- -h)",
-                        add_help=False)
-    tr.add_argument("train_args", nargs=argparse.REMAINDER,
-                    help="--data DIR --out DIR --steps N --batch B [--resume] ...")
+    tr = sub.add_parser("train", help="train the diffusion planner: --data DIR --out DIR "
+                                      "(required; options: cqtd train --help)", add_help=False)
     tr.set_defaults(func=cmd_train)
-    tq = sub.add_parser("train-dqn", help="train the dqn baseline (options: cqtd train-dqn -- -h)",
-                        add_help=False)
-    tq.add_argument("train_args", nargs=argparse.REMAINDER,
-                    help="--out DIR [--env-steps N] [--max-minutes M] [--resume] ...")
+    tq = sub.add_parser("train-dqn", help="train the dqn baseline: --out DIR (required; the "
+                                          "training state goes to DIR/run; options: cqtd "
+                                          "train-dqn --help)", add_help=False)
     tq.set_defaults(func=cmd_train_dqn)
     rp = sub.add_parser("report", help="a logged trial (or a folder of them) as an HTML page "
                                        "with plots and a JSON summary (no ROS needed)")
@@ -428,18 +444,30 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default=None, help="folder for the report (default: beside it)")
     rp.set_defaults(func=cmd_report)
     ca = sub.add_parser("calibrate", help="fit a robot's lag, velocity scale and yaw-rate bias "
-                                          "from a calibration run's bag (cqtd calibrate -- -h)",
-                        add_help=False)
-    ca.add_argument("calibrate_args", nargs=argparse.REMAINDER,
-                    help="RUN.bag --robot NAME [--measured TOPIC] [--out FILE]")
+                                          "from a calibration run's bag, written beside it "
+                                          "(cqtd calibrate --help)", add_help=False)
     ca.set_defaults(func=cmd_calibrate)
     pf = sub.add_parser("preflight", help="is the running graph ready for a field trial? "
                                           "(topics, clocks, calibration, model, TF, map, "
-                                          "e-stop; cqtd preflight -- -h)", add_help=False)
-    pf.add_argument("preflight_args", nargs=argparse.REMAINDER,
-                    help="[--robots go1_a go1_b] [--window 3] [--no-estop] [--json FILE]")
+                                          "e-stop; cqtd preflight --help)", add_help=False)
     pf.set_defaults(func=cmd_preflight)
     return p
+
+
+def split_pass_through(argv: List[str]) -> Tuple[List[str], Optional[List[str]]]:
+    """``argv`` up to and including a ``PASS_THROUGH`` subcommand, and everything after it as
+    given (a leading ``--`` dropped); ``(argv, None)`` when the subcommand is another one."""
+    i = 0
+    while i < len(argv) and argv[i].startswith("-") and argv[i] != "--":
+        option = argv[i]
+        if "=" not in option and len(option) > 2 and any(
+                name.startswith(option) for name in _VALUE_OPTIONS):
+            i += 1  # its value (argparse takes abbreviations too)
+        i += 1
+    if i >= len(argv) or argv[i] not in PASS_THROUGH:
+        return argv, None
+    rest = argv[i + 1:]
+    return argv[:i + 1], rest[1:] if rest[:1] == ["--"] else rest
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -451,15 +479,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     from cqtd.terrain.generator import TerrainGenerationError
 
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
-    if args.command in ("train", "train-dqn"):   # what follows belongs to the trainer
-        args.train_args = extra + list(args.train_args)
-    elif args.command == "calibrate":
-        args.calibrate_args = extra + list(args.calibrate_args)
-    elif args.command == "preflight":
-        args.preflight_args = extra + list(args.preflight_args)
-    elif extra:
-        parser.error("unrecognized arguments: %s" % " ".join(extra))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    head, rest = split_pass_through(argv)
+    args = parser.parse_args(head)
+    if rest is not None:
+        setattr(args, PASS_THROUGH[args.command], rest)
     try:
         return args.func(args)
     except (CliError, CalibrationError, TaskFileError, PlanFileError, MapError,
