@@ -17,8 +17,8 @@ bounds only; cross-field rules (a SLOW threshold below its STOP one) are the mea
 
 trial_logger_node has no model: its params are the ``rospy.get_param("~key", default)`` calls of
 its script, read with ``ast``; a default that is not a literal is documented as written and not
-compared. team_planner_node's model is defined in its node script (it imports ROS): its class is
-built here from the script's source with only its ROS-free imports, never importing the script.
+compared. A model defined in a node script (it imports ROS; ``script:``) is built here from the
+script's source with only its ROS-free imports, never importing the script.
 This module imports no ROS.
 """
 
@@ -65,7 +65,7 @@ class NodeParams:
 
 
 NODES: Tuple[NodeParams, ...] = (
-    NodeParams("team_planner_node", "script:cqtd_ros1/nodes/team_planner_node:PlannerNodeConfig",
+    NodeParams("team_planner_node", "cqtd.planning.transport:TransportConfig",
                "cqtd_ros1/config/planner.yaml"),
     NodeParams("tracker_node", "cqtd.tracking.controller:TrackerNodeConfig",
                "cqtd_ros1/config/tracker.yaml"),
