@@ -537,3 +537,41 @@ def test_a_jumped_pose_source_re_anchors_only_when_asked_and_consistent():
     g, _ = _pose_run(cfg, lambda k: 1.0 if k % 2 else -1.0)
     assert g.stats[Sensor.POSE].reanchored == 0
     assert g.estimate(6.0)[0][State.X] == pytest.approx(1.2, abs=0.05)
+
+
+def _cfg(**filter_keys):
+    return EkfConfig.model_validate(filter_keys)
+
+
+def test_resume_starts_at_the_previous_map_to_odom_composed_with_the_raw_pose():
+    # A respawned node: the previous instance had map -> odom = (2, 1, 0.5) and was anchored.
+    f = PoseFilter(_cfg(initial_pose={"source": "param", "x": 9.0, "y": 9.0, "yaw": 0.0}))
+    f.resume((2.0, 1.0, 0.5), True, gyro_bias=0.003, gyro_bias_samples=40)
+    raw = (1.0, 0.0, 0.2)
+    assert f.update_odom(5.0, (0.3, 0.0, 0.0), ZERO3, pose=raw) is Outcome.ACCEPTED
+    x, _ = f.estimate(5.0)
+    want = planar.compose((2.0, 1.0, 0.5), raw)            # not the param start (9, 9)
+    assert x[:3] == pytest.approx(want, abs=1e-9)
+    assert f.has_absolute and f.gyro_bias == pytest.approx(0.003)
+    # Without a raw pose it waits; after a reset it starts as configured again.
+    g = PoseFilter(_cfg(initial_pose={"source": "absolute"}))
+    g.resume((2.0, 1.0, 0.5), False)
+    assert g.update_odom(5.0, (0.3, 0.0, 0.0), ZERO3) is Outcome.UNINITIALISED
+    g.reset()
+    assert g.update_odom(5.1, (0.3, 0.0, 0.0), ZERO3, pose=raw) is Outcome.UNINITIALISED
+    with pytest.raises(ValueError, match="has started"):
+        f.resume((0.0, 0.0, 0.0), False)
+    with pytest.raises(ValueError, match="not finite"):
+        PoseFilter(_cfg()).resume((0.0, math.nan, 0.0), False)
+
+
+def test_the_odom_instance_refuses_an_absolute_pose_and_other_starts():
+    assert PoseEkfNodeConfig.model_validate(
+        {"instance": "odom", "filter": {"pose": {"fuse": []}}}).instance == "odom"
+    with pytest.raises(ValidationError, match="pose/fuse"):
+        PoseEkfNodeConfig.model_validate({"instance": "odom"})
+    with pytest.raises(ValidationError, match="initial_pose/source must be odometry"):
+        PoseEkfNodeConfig.model_validate({"instance": "odom", "filter": {
+            "pose": {"fuse": []}, "initial_pose": {"source": "param"}}})
+    with pytest.raises(ValidationError, match="instance"):
+        PoseEkfNodeConfig.model_validate({"instance": "both"})

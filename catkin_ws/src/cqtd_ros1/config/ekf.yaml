@@ -44,6 +44,19 @@ clock_jump_reset: 1.0
 # Variance written for z, roll and pitch (not estimated) in the published 6x6 pose and twist
 # covariances. m^2 / rad^2, default 1000000.0 (1e6), > 0.
 unestimated_variance: 1000000.0
+# "single" (default): one filter in map_frame; TF map -> odom (absorbs the absolute pose's
+# corrections) and odom -> base (the raw odometry pose). The two-instance setup (REP 105, as
+# robot_localization's; robot.launch two_filter:=true): "odom": the filter's frame is odom_frame,
+# odometry/filtered in odom_frame and TF odom -> base are its fused, continuous pose (needs
+# filter/pose/fuse: [] and initial_pose/source: odometry); "map": TF map -> odom only, computed
+# against the odom instance's odom -> base from TF. string, default single.
+instance: single
+# A node that finds its previous instance's state on the parameter server (~runtime/resume:
+# written at 1 Hz, deleted on a clean shutdown, so left only by a crash) no older than this, in
+# the node's clock, at its first odometry message continues from it (map -> odometry, anchoring,
+# gyro bias; a WARN says so) instead of starting as initial_pose says. s, default 10, range
+# [0, 600]; 0 = never.
+resume_window: 10.0
 
 filter:
   # Measurements are kept this long (behind the newest stamp) for replay: a late one inside the

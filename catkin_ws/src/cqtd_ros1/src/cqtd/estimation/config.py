@@ -269,4 +269,30 @@ class PoseEkfNodeConfig(StrictModel):
     unestimated_variance: float = Field(
         default=1.0e6, gt=0.0,
         description="variance written for z, roll, pitch (not estimated) in the 6x6 covariances")
+    instance: str = Field(
+        default="single",
+        description='"single": one filter in map_frame, TF map -> odom and odom -> base (the '
+                    'raw odometry pose); the two-instance setup (REP 105, as robot_localization'
+                    "'s): \"odom\": the filter's frame is odom_frame, TF odom -> base is its "
+                    'fused pose (no absolute pose, starts from odometry); "map": TF map -> odom '
+                    'only, against the odom instance\'s odom -> base from TF')
+    resume_window: float = Field(
+        default=10.0, ge=0.0, le=600.0,
+        description="s: a node that finds a previous instance's state on the parameter server "
+                    "(left by a crash; a clean shutdown deletes it) no older than this on its "
+                    "first odometry message continues from it (0 = never)")
     filter: EkfConfig = EkfConfig()
+
+    @model_validator(mode="after")
+    def _instance(self) -> "PoseEkfNodeConfig":
+        if self.instance not in ("single", "odom", "map"):
+            raise ValueError('instance: %r is not one of "single", "odom", "map"' % self.instance)
+        if self.instance == "odom":
+            if self.filter.pose.fuse:
+                raise ValueError("instance odom fuses no absolute pose: set filter/pose/fuse: [] "
+                                 "(got %s)" % list(self.filter.pose.fuse))
+            if self.filter.initial_pose.source != "odometry":
+                raise ValueError("instance odom starts where the odometry starts: "
+                                 "filter/initial_pose/source must be odometry (got %r)"
+                                 % self.filter.initial_pose.source)
+        return self

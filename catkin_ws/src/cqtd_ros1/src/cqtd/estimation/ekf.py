@@ -294,6 +294,8 @@ class PoseFilter:
         self._bias = 0.0            # rad/s, the gyro's learnt yaw-rate bias
         self._bias_samples = 0
         self._bias_stamp: Optional[float] = None
+        # (map -> odom, absolute) of a previous instance to start from (``resume``)
+        self._resume: Optional[Tuple[Tuple[float, float, float], bool]] = None
 
     # --- state -------------------------------------------------------------------------------
     @property
@@ -353,6 +355,28 @@ class PoseFilter:
         self._history = []
         self._absolute = False
         self._disagreeing = []
+        self._resume = None
+
+    def resume(self, map_to_odom: Sequence[float], absolute: bool, gyro_bias: float = 0.0,
+               gyro_bias_samples: int = 0) -> None:
+        """Continue a previous instance (a node respawned after a crash): the filter, not yet
+        started, starts on the next odometry message that carries a raw pose at
+        ``map_to_odom`` (x m, y m, yaw rad: the odometry frame's pose in map, as the previous
+        instance last had it) composed with that raw pose, with the configured initial
+        variances, whatever ``initial_pose.source`` says; ``absolute``: the previous instance
+        was anchored in map (an absolute pose is then gated, not taken as the anchor). The gyro
+        bias learnt at rest is taken over. Forgotten by ``reset``. ValueError on non-finite
+        input or a started filter."""
+        m2o = tuple(float(v) for v in map_to_odom)
+        if len(m2o) != 3 or not all(math.isfinite(v) for v in m2o + (float(gyro_bias),)):
+            raise ValueError("PoseFilter.resume: map_to_odom %r / bias %r not finite (x, y, yaw)"
+                             % (map_to_odom, gyro_bias))
+        if self._base is not None:
+            raise ValueError("PoseFilter.resume: the filter has started")
+        self._resume = ((m2o[0], m2o[1], m2o[2]), bool(absolute))
+        c = self.cfg.imu
+        self._bias = float(np.clip(gyro_bias, -c.max_bias, c.max_bias))
+        self._bias_samples = max(0, int(gyro_bias_samples))
 
     def count(self, sensor: Sensor, outcome: Outcome) -> None:
         """Count a measurement the adapter could not hand in (e.g. ``NO_TRANSFORM``)."""
@@ -367,19 +391,30 @@ class PoseFilter:
         pose (x m, y m, yaw rad in its odom frame); the first one starts the filter when
         ``initial_pose.source`` is ``odometry``."""
         start = None
-        if self._base is None:
+        resumed = None
+        if self._base is None and self._resume is not None:
+            if pose is not None and all(math.isfinite(float(v)) for v in pose):
+                start = planar.compose(self._resume[0], pose)
+                resumed = self._resume[1]
+        elif self._base is None:
             ip = self.cfg.initial_pose
             if ip.source == "param":
                 start = (ip.x, ip.y, ip.yaw)
             elif ip.source == "odometry" and pose is not None:
                 start = tuple(float(v) for v in pose)
-        if self.cfg.odom.differential:
-            delta = self._differential(stamp, pose)
-            if delta is None:      # the first pose (or an out-of-order one): nothing to fuse
-                return self._submit(Sensor.ODOM, stamp, (), (), np.zeros((0, 0)), now, start)
-            twist = delta
-        self._confirm_rest(stamp, twist)
-        return self._submit(Sensor.ODOM, stamp, ("vx", "vy", "yaw_rate"), twist, cov, now, start)
+        delta = self._differential(stamp, pose) if self.cfg.odom.differential else None
+        if self.cfg.odom.differential and delta is None:
+            # the first pose (or an out-of-order one): nothing to fuse
+            outcome = self._submit(Sensor.ODOM, stamp, (), (), np.zeros((0, 0)), now, start)
+        else:
+            if self.cfg.odom.differential:
+                twist = delta
+            self._confirm_rest(stamp, twist)
+            outcome = self._submit(Sensor.ODOM, stamp, ("vx", "vy", "yaw_rate"), twist, cov, now,
+                                   start)
+        if resumed is not None and self._base is not None:
+            self._absolute, self._resume = resumed, None
+        return outcome
 
     def _differential(self, stamp: float, pose: Optional[Sequence[float]]
                       ) -> Optional[Tuple[float, float, float]]:
