@@ -9,7 +9,11 @@ the bag: ``odom_gap`` [start, end) s without odometry; ``imu_spikes`` (every s, 
 sample per period with that yaw rate added; ``pose_outliers`` (s, ...) poses 3 m off;
 ``pose_jump`` (s, m) the pose source shifted by that much in x from then on; ``imu_delay`` s the
 IMU arrives late (bag time = stamp + delay); ``odom_swap_every`` n: every n-th odometry message
-arrives after the next one. Deterministic from the case's ``sim.seed``.
+arrives after the next one; ``stall`` s: from then on the robot does not move whatever it is
+commanded (a stalled robot of a team: its sensors say it stopped). ``BagCase.start`` is the true
+start pose in map (the odometry starts at zero); ``champ_ok`` adds ``<ns>/champ_ok`` (True, 50 Hz)
+for the payload monitor. A team's bags (one per robot, the same clock) play together in one
+``rosbag play``. Deterministic from the case's ``sim.seed``.
 """
 
 import math
@@ -17,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Sequence, Tuple
 
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
+from std_msgs.msg import Bool
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu
 from tf2_msgs.msg import TFMessage
@@ -44,6 +49,8 @@ class BagCase:
     commands: Sequence[Tuple[float, Tuple[float, float, float]]] = field(default_factory=tuple)
     pose: bool = False
     faults: Dict[str, object] = field(default_factory=dict)
+    start: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    champ_ok: bool = False
 
 
 @dataclass(frozen=True)
@@ -67,7 +74,7 @@ def _odometry(stamp, frame: str, child: str, pose, twist, cov: List[float]) -> O
 def write_bag(path: str, case: BagCase, ns: str = "go1_a") -> BagTruth:
     """Write ``case`` to ``path``; returns the truth the replay is judged against."""
     cfg = SimConfig.model_validate(case.sim)
-    sim = SimGo1(cfg, AMAX)
+    sim = SimGo1(cfg, AMAX, start=case.start)
     base, odom = ns + "/base_footprint", ns + "/odom"
     imu_frame = case.imu_frame or base
     mount = quaternion_from_rpy(*case.imu_rpy)
@@ -87,6 +94,7 @@ def write_bag(path: str, case: BagCase, ns: str = "go1_a") -> BagTruth:
     jump = f.get("pose_jump", (math.inf, 0.0))
     imu_delay = float(f.get("imu_delay", 0.0))
     swap_every = int(f.get("odom_swap_every", 0))
+    stall = float(f.get("stall", math.inf))
     pose_cov = [float(v) for v in sim.pose_covariance()]
     dist, last = 0.0, None
     held = None                  # an odometry message held back to arrive after the next
@@ -106,7 +114,7 @@ def write_bag(path: str, case: BagCase, ns: str = "go1_a") -> BagTruth:
                                          "md5sum": TFMessage._md5sum,
                                          "message_definition": TFMessage._full_text})
         for ts, cmd in steps:
-            s = sim.step(ts, cmd)
+            s = sim.step(ts, cmd if ts < stall else (0.0, 0.0, 0.0))
             stamp = rospy.Time.from_sec(T0 + ts)
             if not odom_gap[0] <= ts < odom_gap[1]:
                 msg = _odometry(stamp, odom, base, s.odom_pose, s.odom_twist, odom_cov)
@@ -147,6 +155,8 @@ def write_bag(path: str, case: BagCase, ns: str = "go1_a") -> BagTruth:
                 pm.pose.pose.orientation = quaternion_from_yaw(yaw)
                 pm.pose.covariance = pose_cov
                 bag.write("/%s/pose" % ns, pm, stamp)
+            if case.champ_ok:
+                bag.write("/%s/champ_ok" % ns, Bool(True), stamp)
             bag.write("/%s/ground_truth" % ns, _odometry(stamp, "map", base, s.pose, s.twist,
                                                         [0.0] * 36), stamp)
             if last is not None:

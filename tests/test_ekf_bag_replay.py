@@ -14,8 +14,10 @@ Measured with ``imu.bias_at_rest`` off: slip and rotated IMU both 1.7 %, 2.2 deg
 integrated); with it (the default) see the table.
 """
 
+import math
 import os
 import re
+import signal
 import subprocess
 import time
 from typing import Callable, Dict, List, NamedTuple, Optional, Tuple
@@ -27,11 +29,15 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 
 from cqtd_ros1.conversions import yaw_from_quaternion
-from ekf_bags import BagCase, final_error, write_bag
-from ros_harness import Recorder, wait_for
+from cqtd_ros1.mission import stop_process_group
+from cqtd_ros1.msg import SafetyStatus
+from ekf_bags import T0, BagCase, final_error, write_bag
+from ros_harness import REPO, Recorder, wait_for
 from test_node_pose_ekf import diagnostics, set_params_from_yaml
 
 NODE = "pose_ekf"
+LAUNCH_DIR = os.path.join(REPO, "catkin_ws", "src", "cqtd_ros1", "launch")
+LEVELS = {0: "OK", 1: "SLOW", 2: "STOP"}
 CURVE = ((1.0, (0.0, 0.0, 0.0)), (8.0, (0.5, 0.0, 0.15)), (6.0, (0.5, 0.0, -0.2)),
          (2.0, (0.0, 0.0, 0.0)))
 QUIET_ODOM = {"slip": 0.0, "seed": 3}
@@ -231,3 +237,232 @@ def test_bag_replay(ros_master, tmp_path, case):
     spec.check(d, statuses)
     if spec.detect is not None:
         assert min(stamps) - 100.0 - spec.detect[0] <= spec.detect[2]
+
+
+# --- team cases: two robots' bags into two EKFs and the real payload monitor ---------------------
+# The robots walk in line along x (robot 1, go1_a, 1.2 m ahead of go1_b: the mount distance), both
+# EKFs placed at their start poses (ekf_start:=param, as robot.launch does a team without an
+# absolute source); the monitor (config/safety.yaml) supervises the EKFs' heartbeats only (no
+# tracker, mux, bridge or planner runs here). Launched through roslaunch, the EKFs respawned as in
+# robot.launch (respawn_delay 1 s).
+TEAM_STARTS = {"go1_a": (1.2, 0.0, 0.0), "go1_b": (0.0, 0.0, 0.0)}
+EKF_YAML = os.path.join(LAUNCH_DIR, "..", "config", "ekf.yaml")
+SAFETY_YAML = os.path.join(LAUNCH_DIR, "..", "config", "safety.yaml")
+
+
+def _team_launch(path: str, ns: str) -> None:
+    robots = "".join("""
+    <group ns="{r}">
+      <node pkg="cqtd_ros1" type="pose_ekf_node" name="pose_ekf" output="log" respawn="true"
+            respawn_delay="1">
+        <rosparam file="{ekf}" command="load"/>
+        <param name="odom_frame" value="{r}/odom"/>
+        <param name="base_frame" value="{r}/base_footprint"/>
+        <param name="filter/initial_pose/source" value="param"/>
+        <param name="filter/initial_pose/x" type="double" value="{x}"/>
+        <param name="filter/initial_pose/y" type="double" value="{y}"/>
+        <param name="filter/initial_pose/yaw" type="double" value="{yaw}"/>
+        <remap from="sensors/odom" to="odom/raw"/>
+        <remap from="sensors/imu" to="imu/data"/>
+      </node>
+    </group>""".format(r=r, ekf=EKF_YAML, x=p[0], y=p[1], yaw=p[2])
+                     for r, p in sorted(TEAM_STARTS.items()))
+    with open(path, "w") as f:
+        f.write("""<launch>
+  <param name="/use_sim_time" value="true"/>
+  <group ns="{ns}">{robots}
+    <group ns="team">
+      <node pkg="cqtd_ros1" type="payload_monitor_node" name="payload_monitor" output="log">
+        <rosparam file="{safety}" command="load"/>
+        <rosparam param="liveness/robot_nodes">[pose_ekf]</rosparam>
+        <rosparam param="liveness/team_nodes">[]</rosparam>
+        <param name="markers" value="false"/>
+      </node>
+    </group>
+  </group>
+</launch>
+""".format(ns=ns, robots=robots, safety=SAFETY_YAML))
+
+
+class Team:
+    """Both robots' bags written, the team graph launched, its outputs recorded."""
+
+    def __init__(self, ros_master, tmp_path, name: str, cases: Dict[str, BagCase]):
+        self.ros_master, self.ns = ros_master, "/t_team_%s" % name
+        self.bags, self.truth = [], {}
+        for r, case in sorted(cases.items()):
+            bag = str(tmp_path / ("%s_%s.bag" % (name, r)))
+            self.truth[r] = write_bag(bag, case, ns=r)
+            self.bags.append(bag)
+        self.gt = {r: Recorder("%s/%s/ground_truth" % (self.ns, r), Odometry) for r in cases}
+        self.filtered = {r: Recorder("%s/%s/odometry/filtered" % (self.ns, r), Odometry)
+                         for r in cases}
+        self.safety = Recorder(self.ns + "/team/safety", SafetyStatus)
+        launch = str(tmp_path / ("%s.launch" % name))
+        _team_launch(launch, self.ns)
+        self.log = open(str(tmp_path / ("%s_roslaunch.log" % name)), "w")
+        self.launch = subprocess.Popen(["roslaunch", launch], env=ros_master.env,
+                                       stdout=self.log, stderr=subprocess.STDOUT,
+                                       start_new_session=True)
+        self.play = None
+        topics = ["%s/%s/%s" % (self.ns, r, t) for r in cases for t in ("odom/raw", "imu/data")]
+        wait_for(lambda: _subscribed(topics + ["%s/%s/champ_ok" % (self.ns, r) for r in cases]),
+                 40.0, "the team graph subscribed")
+
+    def start_play(self) -> None:
+        remaps = ["/%s/%s:=%s/%s/%s" % (r, t, self.ns, r, t) for r in self.truth
+                  for t in ("odom/raw", "imu/data", "ground_truth", "champ_ok")]
+        self.play = subprocess.Popen(["rosbag", "play", "--clock", "-d", "0.3", "-q"] + self.bags
+                                     + remaps, env=self.ros_master.env,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+
+    def wait_play(self) -> None:
+        duration = max(t.duration for t in self.truth.values())
+        assert self.play.wait(duration * 3 + 30) == 0, "rosbag play failed"
+
+    def close(self) -> None:
+        if self.play is not None and self.play.poll() is None:
+            self.play.kill()
+            self.play.wait()
+        stop_process_group(self.launch, 20.0)
+        self.log.close()
+        for rec in list(self.gt.values()) + list(self.filtered.values()) + [self.safety]:
+            rec.sub.unregister()
+        if rospy.has_param("/use_sim_time"):
+            rospy.delete_param("/use_sim_time")
+
+    def verdicts(self):
+        """(sim stamp, level name, reasons) of every /team/safety message."""
+        return [(m.header.stamp.to_sec(), LEVELS[m.level], list(m.reasons))
+                for _, m in self.safety.msgs]
+
+    def truth_at(self, robot: str, stamp: float):
+        msgs = [m for _, m in self.gt[robot].msgs]
+        m = min(msgs, key=lambda m: abs(m.header.stamp.to_sec() - stamp))
+        p = m.pose.pose
+        return (p.position.x, p.position.y, yaw_from_quaternion(p.orientation))
+
+
+def _pose(m):
+    p = m.pose.pose
+    return (p.position.x, p.position.y, yaw_from_quaternion(p.orientation))
+
+
+def _error(truth, pose):
+    dyaw = math.atan2(math.sin(pose[2] - truth[2]), math.cos(pose[2] - truth[2]))
+    return math.hypot(pose[0] - truth[0], pose[1] - truth[1]), abs(math.degrees(dyaw))
+
+
+STALL_AT, STALL_BOUND = 7.0, 1.5        # s of bag time; STOP within the bound after it
+IN_LINE = ((3.0, (0.0, 0.0, 0.0)), (8.0, (0.4, 0.0, 0.0)), (2.0, (0.0, 0.0, 0.0)))
+
+
+def test_team_one_robot_stalls(ros_master, tmp_path):
+    cases = {r: BagCase("stall_" + r, dict(QUIET_ODOM, seed=3 + i), commands=IN_LINE, start=p,
+                        champ_ok=True, faults={"stall": STALL_AT} if r == "go1_b" else {})
+             for i, (r, p) in enumerate(sorted(TEAM_STARTS.items()))}
+    team = Team(ros_master, tmp_path, "stall", cases)
+    try:
+        team.start_play()
+        team.wait_play()
+    finally:
+        team.close()
+    v = team.verdicts()
+    t_stall = T0 + STALL_AT
+    before = [lv for t, lv, _ in v if T0 + 4.0 <= t < t_stall]       # walking together
+    slow = [t for t, lv, rs in v if t >= t_stall and lv == "SLOW"
+            and any("mount-distance error" in r for r in rs)]
+    stop = [t for t, lv, rs in v if t >= t_stall and lv == "STOP"
+            and any("mount-distance error" in r for r in rs)]
+    measured = ("walking together: %s; SLOW (mount-distance error) %s s, STOP %s s after the "
+                "stall; latched until clear_stop: %s" % (
+                    "/".join(sorted(set(before))) or "no verdict",
+                    "%.2f" % (slow[0] - t_stall) if slow else "never",
+                    "%.2f" % (stop[0] - t_stall) if stop else "never",
+                    v[-1][1] == "STOP" and any("latched" in r for r in v[-1][2])))
+    print("team_stall: %s" % measured)
+    ROWS.append(("team_stall", "go1_b stops at %.0f s of a 0.4 m/s in-line walk (its sensors say "
+                 "so: the bag's robot stalls), go1_a walks on" % STALL_AT,
+                 "the real payload_monitor_node on both EKFs' poses: OK while walking together, "
+                 "SLOW then STOP (mount-distance error, the team's one verdict: both muxes stop) "
+                 "within %.1f s of the stall, latched" % STALL_BOUND, measured))
+    assert before and set(before) == {"OK"}, before
+    assert slow and stop and slow[0] <= stop[0], (slow[:1], stop[:1])
+    assert stop[0] - t_stall <= STALL_BOUND
+    assert v[-1][1] == "STOP" and any("latched" in r for r in v[-1][2])
+
+
+KILL_AT = 6.0                    # s of bag time
+RESPAWN_BOUND = 8.0              # s (sim = wall under rosbag play) from the kill to a new estimate
+RESUME_TOLERANCE = 0.05          # m, the respawned estimate's first error against the truth
+LONG_LINE = ((3.0, (0.0, 0.0, 0.0)), (16.0, (0.3, 0.0, 0.0)), (2.0, (0.0, 0.0, 0.0)))
+
+
+def _pid(node: str) -> Optional[int]:
+    import rosnode
+    import xmlrpc.client
+    try:
+        uri = rosnode.get_api_uri(rosgraph.Master("/test"), node, skip_cache=True)
+        return int(xmlrpc.client.ServerProxy(uri).getPid("/test")[2]) if uri else None
+    except Exception:
+        return None
+
+
+def test_team_ekf_crash_and_respawn(ros_master, tmp_path):
+    from std_srvs.srv import Trigger
+    cases = {r: BagCase("crash_" + r, dict(QUIET_ODOM, seed=3 + i), commands=LONG_LINE, start=p,
+                        champ_ok=True)
+             for i, (r, p) in enumerate(sorted(TEAM_STARTS.items()))}
+    team = Team(ros_master, tmp_path, "crash", cases)
+    node = team.ns + "/go1_a/pose_ekf"
+    cleared = None
+    try:
+        old = _pid(node)
+        assert old is not None
+        team.start_play()
+        fa = team.filtered["go1_a"]
+        wait_for(lambda: fa.last is not None and fa.last.header.stamp.to_sec() >= T0 + KILL_AT,
+                 60.0, "bag time %.0f s" % KILL_AT)
+        os.kill(old, signal.SIGKILL)
+        t_kill = fa.last.header.stamp.to_sec()
+        n_before = len(fa.msgs)
+        wait_for(lambda: _pid(node) not in (None, old), 30.0, "the EKF respawned")
+        wait_for(lambda: len(fa.msgs) > n_before + 75, 30.0, "the respawned EKF's estimate")
+        rospy.wait_for_service(team.ns + "/team/clear_stop", 10.0)
+        cleared = rospy.ServiceProxy(team.ns + "/team/clear_stop", Trigger)()
+        team.wait_play()
+    finally:
+        team.close()
+    after = [m for _, m in fa.msgs[n_before:]]
+    first = after[0]
+    t_first = first.header.stamp.to_sec()
+    resume_err = _error(team.truth_at("go1_a", t_first), _pose(first))
+    final_err = _error(team.truth["go1_a"].final_pose, _pose(fa.last))
+    dist = team.truth["go1_a"].distance
+    v = team.verdicts()
+    named = [t for t, lv, rs in v if t >= t_kill and lv == "STOP"
+             and any("go1_a/pose_ekf" in r for r in rs)]
+    restarted = any("restarted" in r for t, lv, rs in v if t >= t_first for r in rs)
+    ok_after = [t for t, lv, _ in v if cleared is not None and cleared.success and lv == "OK"
+                and t > t_first]
+    measured = ("STOP naming it %s s after the kill; a new estimate %.2f s after it, %.3f m / "
+                "%.2f deg from the truth (resumed); final %.3f m (%.2f %% of %.1f m), yaw %.2f deg; "
+                "restart latched STOP: %s; clear_stop: %s; OK again: %s" % (
+                    "%.2f" % (named[0] - t_kill) if named else "never", t_first - t_kill,
+                    resume_err[0], resume_err[1], final_err[0], 100 * final_err[0] / dist, dist,
+                    final_err[1], restarted, cleared.message if cleared else "not called",
+                    bool(ok_after)))
+    print("team_crash: %s" % measured)
+    ROWS.append(("team_ekf_crash_respawn", "go1_a's pose_ekf_node SIGKILLed at %.0f s of a "
+                 "0.3 m/s in-line walk; roslaunch respawns it (respawn_delay 1 s)" % KILL_AT,
+                 "monitor STOP naming it <= 0.5 s; a new estimate <= %.0f s, continuing the "
+                 "crashed one (~runtime/resume) within %.2f m of the truth; the restart latches "
+                 "the STOP, clear_stop releases it (OK again); final <= 2 %%, 3 deg (the seconds it was dead are "
+                 "the raw odometry's: its heading drifts 0.005 rad/s)"
+                 % (RESPAWN_BOUND, RESUME_TOLERANCE), measured))
+    assert named and named[0] - t_kill <= 0.5
+    assert t_first - t_kill <= RESPAWN_BOUND
+    assert resume_err[0] <= RESUME_TOLERANCE and resume_err[1] <= 3.0
+    assert restarted and cleared is not None and cleared.success, cleared
+    assert ok_after
+    assert final_err[0] <= 0.02 * dist and final_err[1] <= 3.0
