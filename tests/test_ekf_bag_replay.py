@@ -466,3 +466,101 @@ def test_team_ekf_crash_and_respawn(ros_master, tmp_path):
     assert restarted and cleared is not None and cleared.success, cleared
     assert ok_after
     assert final_err[0] <= 0.02 * dist and final_err[1] <= 3.0
+
+
+# --- the two-instance setup (REP 105): map -> odom absorbs an absolute pose's jump ---------------
+JUMP_AT, JUMP = 12.0, 1.0             # s of bag time, m in x: the source re-localised
+ODOM_STEP_BOUND = 0.02                # m: odom -> base moves no more than 1 m/s x dt + this
+
+
+def test_two_filter_map_to_odom_absorbs_an_absolute_jump(ros_master, tmp_path):
+    from tf2_msgs.msg import TFMessage
+    bag = str(tmp_path / "two_filter.bag")
+    truth = write_bag(bag, BagCase("two_filter", QUIET_ODOM, commands=CURVE, pose=True,
+                                   faults={"pose_jump": (JUMP_AT, JUMP)}))
+    ns = "/t_bag_two_filter/go1_a"
+    frames = dict(odom_frame="go1_a/odom", base_frame="go1_a/base_footprint")
+    set_params_from_yaml(ns, "pose_ekf_odom", instance="odom", **frames)
+    rospy.set_param(ns + "/pose_ekf_odom/filter/pose/fuse", [])
+    set_params_from_yaml(ns, "pose_ekf", instance="map", **frames)
+    rospy.set_param(ns + "/pose_ekf/filter/pose/reanchor_after", 1.0)
+    tfs: List[Tuple[str, str, str, float, Tuple[float, float, float]]] = []
+
+    def on_tf(msg):
+        caller = msg._connection_header.get("callerid", "")
+        for t in msg.transforms:
+            tr = t.transform
+            tfs.append((caller, t.header.frame_id, t.child_frame_id, t.header.stamp.to_sec(),
+                        (tr.translation.x, tr.translation.y, yaw_from_quaternion(tr.rotation))))
+    tf_sub = rospy.Subscriber("/tf", TFMessage, on_tf, queue_size=500)
+    local = Recorder(ns + "/odometry/local", Odometry)
+    filtered = Recorder(ns + "/odometry/filtered", Odometry)
+    rospy.set_param("/use_sim_time", True)
+    procs, play = [], None
+    remaps = {"sensors/odom": "odom/raw", "sensors/imu": "imu/data"}
+    try:
+        procs.append(ros_master.start_node("cqtd_ros1", "pose_ekf_node", "pose_ekf_odom", ns,
+                                           remaps=dict(remaps,
+                                                       **{"odometry/filtered": "odometry/local"})))
+        procs.append(ros_master.start_node("cqtd_ros1", "pose_ekf_node", "pose_ekf", ns,
+                                           remaps=remaps))
+        wait_for(lambda: _subscribed([ns + "/odom/raw", ns + "/imu/data", ns + "/pose"]), 20.0,
+                 "both EKFs subscribed")
+        play = subprocess.Popen(["rosbag", "play", "--clock", "-d", "0.3", "-q", bag]
+                                + ["/go1_a/%s:=%s/%s" % (t, ns, t)
+                                   for t in ("odom/raw", "imu/data", "pose", "ground_truth")],
+                                env=ros_master.env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.STDOUT)
+        assert play.wait(truth.duration * 3 + 30) == 0, "rosbag play failed"
+        wait_for(lambda: local.last is not None and filtered.last is not None, 5.0, "estimates")
+    finally:
+        if play is not None and play.poll() is None:
+            play.kill()
+            play.wait()
+        for p in procs:
+            ros_master.stop_node(p)
+        rospy.delete_param("/use_sim_time")
+        tf_sub.unregister()
+        local.sub.unregister()
+        filtered.sub.unregister()
+    odom_base = sorted((t, p) for c, par, ch, t, p in tfs
+                       if par == "go1_a/odom" and ch == "go1_a/base_footprint")
+    callers = {(c.rsplit("/", 1)[-1], par) for c, par, ch, t, p in tfs}
+    map_odom = sorted((t, p) for c, par, ch, t, p in tfs if par == "map" and ch == "go1_a/odom")
+    assert callers == {("pose_ekf_odom", "go1_a/odom"), ("pose_ekf", "map")}, callers
+    steps = [(math.hypot(b[1][0] - a[1][0], b[1][1] - a[1][1]), b[0] - a[0])
+             for a, b in zip(odom_base, odom_base[1:])]
+    excess = max(d - 1.0 * dt for d, dt in steps)
+    largest = max(steps)
+    t_jump = T0 + JUMP_AT
+
+    def m2o_x(lo, hi):
+        xs = [p[0] for t, p in map_odom if lo <= t < hi]
+        assert xs, (lo, hi)
+        return sum(xs) / len(xs)
+    absorbed = m2o_x(t_jump + 3.0, t_jump + 4.0) - m2o_x(t_jump - 1.0, t_jump)
+    moved = [t for t, p in map_odom if t >= t_jump
+             and p[0] - m2o_x(t_jump - 1.0, t_jump) >= 0.5 * JUMP]
+    local_err = final_error(truth, _pose(local.last))
+    x, y, yaw = truth.final_pose
+    map_err = _error((x + JUMP, y, yaw), _pose(filtered.last))
+    measured = ("odom -> base (pose_ekf_odom's fused pose, %d transforms): largest step %.3f m "
+                "(in %.3f s), %+.3f m beyond 1 m/s x dt; map -> odom (pose_ekf's only TF) moved %.3f m in x, half of it "
+                "%s s after the jump; odometry/local final %.3f m (%.2f %% of %.1f m), yaw %.2f "
+                "deg; odometry/filtered final %.3f m from the jumped source's frame" % (
+                    len(odom_base), largest[0], largest[1], excess, absorbed,
+                    "%.2f" % (moved[0] - t_jump) if moved else "never", local_err[0],
+                    100 * local_err[0] / truth.distance, truth.distance, local_err[1],
+                    map_err[0]))
+    print("two_filter: %s" % measured)
+    ROWS.append(("two_filter_absolute_jump", "robot.launch two_filter:=true (instance odom + "
+                 "instance map, pose/reanchor_after 1 s); the absolute source jumps %.0f m in x at "
+                 "%.0f s" % (JUMP, JUMP_AT),
+                 "odom -> base continuous (no step > %.2f m beyond 1 m/s x dt), published by the "
+                 "odom instance only; map -> odom absorbs the jump (%.0f m +- 0.1) within 3 s; "
+                 "odometry/local final <= 1 %%, 3 deg" % (ODOM_STEP_BOUND, JUMP), measured))
+    assert excess <= ODOM_STEP_BOUND
+    assert abs(absorbed - JUMP) <= 0.1
+    assert moved and moved[0] - t_jump <= 3.0
+    assert local_err[0] <= 0.01 * truth.distance and local_err[1] <= 3.0
+    assert map_err[0] <= 0.1

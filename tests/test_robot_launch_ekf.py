@@ -38,3 +38,15 @@ def test_a_placed_robot_starts_at_its_param_pose():
     assert p["/go1_b/pose_ekf/filter/initial_pose/y"] == pytest.approx(-2.0)
     assert isinstance(p["/go1_b/pose_ekf/filter/initial_pose/y"], float)
     assert p["/go1_b/pose_ekf/filter/initial_pose/yaw"] == pytest.approx(0.5)
+
+
+def test_two_filter_runs_an_odom_instance_beside_the_map_instance():
+    one = dump("robot.launch")
+    assert one["/go1_a/pose_ekf/instance"] == "single"
+    assert not any(k.startswith("/go1_a/pose_ekf_odom/") for k in one)
+    two = dump("robot.launch", "two_filter:=true")
+    assert two["/go1_a/pose_ekf/instance"] == "map"
+    assert two["/go1_a/pose_ekf/filter/pose/fuse"] == ["x", "y", "yaw"]
+    assert two["/go1_a/pose_ekf_odom/instance"] == "odom"
+    assert two["/go1_a/pose_ekf_odom/filter/pose/fuse"] == []
+    assert two["/go1_a/pose_ekf_odom/filter/initial_pose/source"] == "odometry"

@@ -20,6 +20,12 @@
   <arg name="initial_x" default="0.0"/>           <!-- m, map (ekf_start:=param) -->
   <arg name="initial_y" default="0.0"/>           <!-- m, map -->
   <arg name="initial_yaw" default="0.0"/>         <!-- rad, map -->
+  <!-- true: robot_localization's two-instance setup (REP 105; docs/pose_ekf.md): pose_ekf_odom
+       fuses odometry and IMU in the odometry frame and publishes odom -> base_footprint (fused,
+       continuous) and odometry/local; pose_ekf (instance map) adds the absolute pose and
+       publishes odometry/filtered and map -> odom only. false: one filter, odom -> base is the
+       raw odometry pose. -->
+  <arg name="two_filter" default="false"/>
 
   <!-- Every node of the command chain beats on <ns>/heartbeat (the payload monitor supervises
        them: a dead node is a coupled STOP naming it) and is respawned: a respawned node starts
@@ -46,6 +52,14 @@
       <param name="filter/initial_pose/x" type="double" value="$(arg initial_x)"/>
       <param name="filter/initial_pose/y" type="double" value="$(arg initial_y)"/>
       <param name="filter/initial_pose/yaw" type="double" value="$(arg initial_yaw)"/>
+      <param name="instance" value="$(eval 'map' if arg('two_filter') else 'single')"/>
+    </node>
+    <node if="$(arg two_filter)" pkg="cqtd_ros1" type="pose_ekf_node" name="pose_ekf_odom"
+          output="log" respawn="true" respawn_delay="1">
+      <rosparam file="$(find cqtd_ros1)/config/ekf.yaml" command="load"/>
+      <param name="instance" value="odom"/>
+      <rosparam param="filter/pose/fuse">[]</rosparam>
+      <remap from="odometry/filtered" to="odometry/local"/>
     </node>
     <node pkg="cqtd_ros1" type="tracker_node" name="tracker" output="log"
           respawn="true" respawn_delay="1">
