@@ -155,7 +155,9 @@ def table():
                 "Written by `CQTD_EKF_BAG_TABLE=%s pytest tests/test_ekf_bag_replay.py` (bags "
                 "written by the test from the mock's model, `rosbag play --clock`, "
                 "`use_sim_time`, the shipped config/ekf.yaml; a 7 m S-curve in 14 s after 1 s "
-                "standing; no absolute pose unless the case has one).\n\n"
+                "standing; no absolute pose unless the case has one; the team cases walk two robots in "
+                "line, 1.2 m apart, into both EKFs and the real payload_monitor_node, launched by "
+                "roslaunch).\n\n"
                 "| case | fault | expected | measured |\n|---|---|---|---|\n" % path)
         for row in sorted(ROWS):
             f.write("| %s |\n" % " | ".join(row))
