@@ -410,6 +410,11 @@ def _pid(node: str) -> Optional[int]:
         return None
 
 
+#: s from the SIGKILL to the respawned EKF's first estimate on an idle machine (measured 4.0 s);
+#: the final error bound of the crash case scales with the time dead beyond it.
+NOMINAL_DEAD_S = 4.0
+
+
 def test_team_ekf_crash_and_respawn(ros_master, tmp_path):
     from std_srvs.srv import Trigger
     cases = {r: BagCase("crash_" + r, dict(QUIET_ODOM, seed=3 + i), commands=LONG_LINE, start=p,
@@ -459,15 +464,19 @@ def test_team_ekf_crash_and_respawn(ros_master, tmp_path):
                  "0.3 m/s in-line walk; roslaunch respawns it (respawn_delay 1 s)" % KILL_AT,
                  "monitor STOP naming it <= 0.5 s; a new estimate <= %.0f s, continuing the "
                  "crashed one (~runtime/resume) within %.2f m of the truth; the restart latches "
-                 "the STOP, clear_stop releases it (OK again); final <= 2 %%, 3 deg (the seconds it was dead are "
-                 "the raw odometry's: its heading drifts 0.005 rad/s)"
-                 % (RESPAWN_BOUND, RESUME_TOLERANCE), measured))
+                 "the STOP, clear_stop releases it (OK again); final <= 2 %%, 3 deg, times the time dead "
+                 "over %.0f s where longer (the seconds it was dead are the raw odometry's: its "
+                 "heading drifts 0.005 rad/s)"
+                 % (RESPAWN_BOUND, RESUME_TOLERANCE, NOMINAL_DEAD_S), measured))
     assert named and named[0] - t_kill <= 0.5
     assert t_first - t_kill <= RESPAWN_BOUND
     assert resume_err[0] <= RESUME_TOLERANCE and resume_err[1] <= 3.0
     assert restarted and cleared is not None and cleared.success, cleared
     assert ok_after
-    assert final_err[0] <= 0.02 * dist and final_err[1] <= 3.0
+    # the seconds it was dead are the raw odometry's (its heading drifts): 2 % for the nominal
+    # respawn (NOMINAL_DEAD_S), growing with a longer death (a loaded machine respawns slower)
+    dead = max(1.0, (t_first - t_kill) / NOMINAL_DEAD_S)
+    assert final_err[0] <= 0.02 * dist * dead and final_err[1] <= 3.0 * dead
 
 
 # --- the two-instance setup (REP 105): map -> odom absorbs an absolute pose's jump ---------------
