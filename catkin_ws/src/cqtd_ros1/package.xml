@@ -21,6 +21,8 @@
 
   <!-- Used by the nodes at run time -->
   <exec_depend>actionlib</exec_depend>
+  <exec_depend>rosgraph</exec_depend>  <!-- names: cqtd_ros1.node, payload_monitor_node -->
+  <exec_depend>rosbag</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

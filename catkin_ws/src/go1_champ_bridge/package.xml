@@ -15,13 +15,15 @@
   <depend>rospy</depend>  <!-- also find_package()-ed in CMakeLists.txt -->
 
   <!-- Used by the nodes at run time -->
-  <exec_depend>cqtd_ros1</exec_depend>  <!-- core cqtd, messages (Heartbeat), conversions, params -->
+  <exec_depend>cqtd_ros1</exec_depend>  <!-- core cqtd, messages (Heartbeat), conversions, params,
+                                          node (diagnostics, zero on shutdown, names) -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>tf2_ros</exec_depend>
+  <exec_depend>rosbag</exec_depend>  <!-- mock_champ_node's replay mode -->
 
   <test_depend>rostest</test_depend>
 </package>

@@ -38,7 +38,6 @@ import numpy as np
 from cqtd_ros1.mission import free_port, stop_process_group
 
 INF = float("inf")
-REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", "..", "..", ".."))
 
 
 @dataclass(frozen=True)
@@ -678,10 +677,7 @@ def machine() -> str:
 
 
 def revision() -> str:
-    try:
-        out = subprocess.run(["git", "-C", REPO, "describe", "--always", "--dirty"],
-                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, timeout=10,
-                             universal_newlines=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        out = ""
-    return out or "unknown"
+    """The checkout's ``git describe`` (cqtd_ros1.node.revision; rospy imported only here)."""
+    from cqtd_ros1.node import revision as node_revision
+
+    return node_revision()

@@ -11,6 +11,8 @@ from typing import Any, Dict, Type, TypeVar
 import rospy
 from pydantic import BaseModel, ValidationError
 
+from cqtd_ros1.node import namespace_robot, robot_namespace  # noqa: F401 (robot_namespace: here too)
+
 M = TypeVar("M", bound=BaseModel)
 
 
@@ -58,15 +60,5 @@ def this_robot(calibration_dir: str = "", robot: str = ""):
     last part of the node's namespace), index in the team and calibration."""
     from cqtd.calibration import team_robot
 
-    name = robot or rospy.get_namespace().strip("/").split("/")[-1]
+    name = robot or namespace_robot()
     return team_robot(calibration_dir, name)
-
-
-def robot_namespace(name: str) -> str:
-    """A robot's namespace for a team-level node: absolute names stay, relative names resolve
-    beside the node's own namespace (``/team`` -> ``/go1_a``; ``/t1/team`` -> ``/t1/go1_a``),
-    so a whole team graph can be pushed down one namespace for tests."""
-    if name.startswith("/"):
-        return name.rstrip("/")
-    parent = rospy.get_namespace().rstrip("/").rsplit("/", 1)[0]
-    return parent + "/" + name.strip("/")
