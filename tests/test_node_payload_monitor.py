@@ -28,7 +28,7 @@ def monitor_params():
     """config/safety.yaml with input timeouts of 1 s: the test's publisher thread may stall on
     a loaded machine, and a spurious stale-input STOP would latch."""
     params = yaml.safe_load(SAFETY_YAML.read_text())
-    params["thresholds"].update(pose_timeout=1.0, champ_timeout=1.0, mount_error_slow=0.03,
+    params["thresholds"].update(pose_age_stop_s=1.0, champ_timeout=1.0, mount_error_slow=0.03,
                                 mount_error_stop=0.05, ready_settle=0.5)
     # Supervise one node per robot and the planner (their beats come from Robots below), with a
     # timeout of 1 s for the same reason.
@@ -103,7 +103,7 @@ def test_stop_on_silent_odometry_latches_and_clears(ros_master):
         robots.odom_on[1] = False
         t_off = time.monotonic()
         wait_for(lambda: status.last.level == SafetyStatus.STOP, 3.0, "STOP after go1_b goes quiet")
-        assert 0.5 < time.monotonic() - t_off < 2.0   # pose_timeout 1 s
+        assert 0.5 < time.monotonic() - t_off < 2.0   # pose_age_stop_s 1 s
         assert status.last.latched
         assert any("go1_b" in r for r in status.last.reasons)
 

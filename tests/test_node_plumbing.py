@@ -178,3 +178,23 @@ def test_bad_arguments_are_clear_errors(ros_master):
     pub = rospy.Publisher("/plumbing_test/cmd_vel", Twist, queue_size=1)
     with pytest.raises(ValueError, match="repeats"):
         ZeroOnShutdown([pub], repeats=0)
+
+
+def test_a_node_given_a_deprecated_key_runs_and_logs_the_new_name(ros_master):
+    """team_teleop_node with ``pose_timeout`` (renamed ``pose_stale_s``): it starts, reads the
+    value and warns on /rosout naming the node and both keys."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Log
+
+    log = Recorder("/rosout", Log)
+    diag = Recorder("/diagnostics", DiagnosticArray)
+    proc = ros_master.start_node("cqtd_ros1", "team_teleop_node", "team_teleop", ns="/dk_team",
+                                 params={"pose_timeout": 0.7})
+    wait_for(lambda: _diag_of(diag, "/dk_team/team_teleop") is not None, 20.0,
+             "team_teleop diagnostics")
+    warned = [m for _t, m in log.msgs if m.name == "/dk_team/team_teleop"
+              and m.level == Log.WARN and "pose_timeout" in m.msg]
+    ros_master.stop_node(proc)
+    assert warned, "no deprecation warning on /rosout"
+    # the key was accepted (an unknown key stops the node at start-up) and named
+    assert "renamed 'pose_stale_s'" in warned[0].msg and "/dk_team/team_teleop" in warned[0].msg

@@ -189,7 +189,7 @@ def test_config_rejects_unordered_thresholds_and_unknown_keys():
         SafetyConfig(mount_error_slow=0.06, mount_error_stop=0.05)
     with pytest.raises(ValidationError):
         SafetyConfig.model_validate({"pose_timeot": 0.3})
-    assert SafetyConfig(pose_timeout=1).pose_timeout == 1.0
+    assert SafetyConfig(pose_age_stop_s=1).pose_age_stop_s == 1.0
 
 
 def test_shipped_yaml_parses_to_the_documented_defaults():

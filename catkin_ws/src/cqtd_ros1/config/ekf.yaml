@@ -29,8 +29,8 @@ odom_timeout: 0.5
 imu_timeout: 0.5
 # Diagnostics WARN when no absolute pose was applied for longer than this, once one was applied
 # (an absolute source is optional: one that never spoke is no warning). s, default 1.0,
-# range (0, 60].
-pose_timeout: 1.0
+# range (0, 60]. Was pose_timeout (still read, with a warning).
+absolute_pose_timeout: 1.0
 # Diagnostics WARN when a fused axis had at least this fraction of its messages gated over the
 # last diagnostics period (1 s). fraction, default 0.5, range (0, 1].
 gated_warn_fraction: 0.5

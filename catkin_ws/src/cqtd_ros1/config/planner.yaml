@@ -29,7 +29,8 @@ map_file: ""              # SPEC 3 .npz map for sims and tests; "" = subscribe t
 map_topic: /elevation_map # grid_map_msgs/GridMap topic (decoded even without grid_map_msgs installed)
 map_layer: elevation      # layer to plan on; default elevation
 rate: 20.0                # Hz, progress clock and team state; default 20, range [5, 100]
-pose_timeout: 0.3         # s: older fused poses hold the clock; default 0.3, range (0, 5]
+pose_hold_s: 0.3          # s: older fused poses hold the clock; default 0.3, range (0, 5]
+                          # (was pose_timeout: still read, with a warning)
 safety_timeout: 0.3       # s: a /team/safety older than this counts as STOP; default 0.3
 wait_for_inputs: 10.0     # s a new goal waits for a map, both robots' poses and a team not STOPped
                           # (start-up settling); default 10, range [0, 60]

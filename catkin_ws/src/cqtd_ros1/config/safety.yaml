@@ -38,8 +38,9 @@ thresholds:
   # Absent = not monitored (the default: the ball joints leave the heading free). Range (0, 90].
   # relative_yaw_slow_deg: 60.0
   # relative_yaw_stop_deg: 80.0
-  # s, a fused pose (odometry/filtered) older than this is STOP. Default 0.3, range (0, 10].
-  pose_timeout: 0.3
+  # s, a fused pose (odometry/filtered) older than this is STOP (and clear_stop needs a verdict
+  # no older than this). Default 0.3, range (0, 10]. Was pose_timeout (still read, with a warning).
+  pose_age_stop_s: 0.3
   # s, a champ_ok older than this is STOP (champ_ok false is STOP too). Default 0.3, range (0, 10].
   champ_timeout: 0.3
   # m, a robot's tracking error (tracker/error) that slows the team. Default 0.15, range (0, 10].

@@ -12,8 +12,9 @@ team_teleop:
   rate: 20.0
   # s, lifetime of /team/teleop/enable and of /team/teleop/cmd_vel. Default 0.3, range (0, 10].
   input_timeout: 0.3
-  # s, a robot's odometry/filtered older than this gives zero commands. Default 0.5, range (0, 10].
-  pose_timeout: 0.5
+  # s, a robot's odometry/filtered older than this is too old to drive on: zero commands.
+  # Default 0.5, range (0, 10]. Was pose_timeout (still read, with a warning).
+  pose_stale_s: 0.5
   # Folder holding team.yaml and the robots' calibration (velocity limits); "" = the repository's
   # calibration/. Default "".
   calibration_dir: ""

@@ -20,9 +20,9 @@ rate: 30.0
 # Between messages t_ref is extrapolated by rate * elapsed. Default 0.3, range (0, 2].
 progress_timeout: 0.3
 
-# odometry/filtered older than this (s, by receive time) is stale: zero command.
-# Default 0.3, range (0, 2].
-pose_timeout: 0.3
+# odometry/filtered older than this (s, by receive time) is too old to track: zero command.
+# Default 0.3, range (0, 2]. Was pose_timeout (still read, with a warning).
+pose_stale_s: 0.3
 
 # The tracking law: u = u_ff + K_p e + k_i I + k_d (u_ff - v_measured), in the robot's body
 # frame, then scaled into the limits keeping its direction (see cqtd/tracking/controller.py).

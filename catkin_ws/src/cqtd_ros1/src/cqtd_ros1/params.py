@@ -6,11 +6,13 @@ reads ``~`` and validates it: an unknown key, a missing key or an out-of-range v
 ``ConfigError`` naming the node and key, raised at start-up -- never a surprise in the field.
 """
 
+import warnings
 from typing import Any, Dict, Type, TypeVar
 
 import rospy
 from pydantic import BaseModel, ValidationError
 
+from cqtd.config import DeprecatedKeyWarning
 from cqtd_ros1.node import namespace_robot, robot_namespace  # noqa: F401 (robot_namespace: here too)
 
 M = TypeVar("M", bound=BaseModel)
@@ -39,9 +41,19 @@ def private_params(ignore=("rosdistro", "roslaunch", "run_id", "rosversion", RUN
 
 
 def parse_config(model: Type[M], data: Dict[str, Any], where: str) -> M:
-    """Validate ``data`` against ``model``; errors name ``where`` and the key."""
+    """Validate ``data`` against ``model``; errors name ``where`` and the key. A key given by
+    its deprecated name (``StrictModel.renamed_keys``) is read as the new one and logged as a
+    warning naming ``where`` and both names."""
     try:
-        return model.model_validate(data)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", DeprecatedKeyWarning)
+            cfg = model.model_validate(data)
+        for w in caught:
+            if issubclass(w.category, DeprecatedKeyWarning):
+                rospy.logwarn("%s: %s", where, w.message)
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return cfg
     except ValidationError as err:
         first = err.errors()[0]
         key = ".".join(str(p) for p in first["loc"]) or "(top level)"

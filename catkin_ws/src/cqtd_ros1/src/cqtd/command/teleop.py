@@ -10,7 +10,7 @@ Time is an argument; nothing here reads a clock.
 """
 
 import math
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import ClassVar, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from pydantic import Field
@@ -57,12 +57,16 @@ def team_twist_to_robot_twists(payload_twist: Sequence[float], robot_poses: Sequ
 class TeamTeleopConfig(StrictModel):
     """team_teleop_node's private params (config/teleop.yaml, section team_teleop)."""
 
+    renamed_keys: ClassVar[Dict[str, str]] = {"pose_timeout": "pose_stale_s"}
+
     robots: List[str] = Field(["go1_a", "go1_b"], min_length=2, max_length=2,
                               description="robot 1 and robot 2 namespaces")
     rate: float = Field(20.0, ge=5.0, le=200.0, description="Hz, per-robot output rate")
     input_timeout: float = Field(0.3, gt=0.0, le=10.0,
                                  description="s, lifetime of the input heartbeat and command")
-    pose_timeout: float = Field(0.5, gt=0.0, le=10.0, description="s, oldest usable fused pose")
+    pose_stale_s: float = Field(0.5, gt=0.0, le=10.0,
+                                description="s, a fused pose older than this is too old to drive "
+                                            "on: zero commands")
     calibration_dir: str = Field("", description="folder with team.yaml; '' = shipped calibration")
 
 
@@ -121,7 +125,7 @@ class TeamTeleop:
             return True, zero
         poses = []
         for p in self._poses:
-            if p is None or now - p[0] > self.config.pose_timeout:
+            if p is None or now - p[0] > self.config.pose_stale_s:
                 return True, zero
             poses.append(p[1])
         return True, team_twist_to_robot_twists(cmd[1], poses, self.limits)

@@ -238,6 +238,8 @@ class EkfConfig(StrictModel):
 class PoseEkfNodeConfig(StrictModel):
     """Private params of ``pose_ekf_node`` (config/ekf.yaml)."""
 
+    renamed_keys: ClassVar[Dict[str, str]] = {"pose_timeout": "absolute_pose_timeout"}
+
     map_frame: str = Field(default="map", min_length=1, description="frame of the filtered pose")
     odom_frame: str = Field(default="", description='"" -> "<ns>/odom"')
     base_frame: str = Field(default="", description='"" -> "<ns>/base_footprint"')
@@ -250,7 +252,7 @@ class PoseEkfNodeConfig(StrictModel):
         default=0.5, gt=0.0, le=60.0,
         description="s without an accepted IMU message before diagnostics report WARN (only "
                     "when the IMU fuses an axis)")
-    pose_timeout: float = Field(
+    absolute_pose_timeout: float = Field(
         default=1.0, gt=0.0, le=60.0,
         description="s without an accepted absolute pose, once one was accepted, before "
                     "diagnostics report WARN (an absolute source that never spoke is fine)")

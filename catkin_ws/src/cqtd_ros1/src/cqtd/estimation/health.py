@@ -8,10 +8,10 @@ Rules (``judge``), each reason naming the sensor and, where it applies, the axis
   in the period because their frame has no transform to base (odometry carries the estimate);
 - WARN: odometry, or an IMU that fuses an axis, never applied or not applied for longer than its
   timeout (stale now, or at some moment of the period: a gap shorter than the period between two
-  diagnostics is reported too); an absolute pose applied once and not for longer than ``pose_timeout`` (lost;
-  a source that never spoke is fine, it is optional); IMU or pose messages dropped for a missing
-  transform; a fused axis gated in at least ``gated_warn_fraction`` of its messages (at least
-  ``MIN_GATED`` of them) over the period;
+  diagnostics is reported too); an absolute pose applied once and not for longer than
+  ``absolute_pose_timeout`` (lost; a source that never spoke is fine, it is optional); IMU or
+  pose messages dropped for a missing transform; a fused axis gated in at least
+  ``gated_warn_fraction`` of its messages (at least ``MIN_GATED`` of them) over the period;
 - WARN: the absolute pose re-anchored in the period (``pose.reanchor_after``: its source jumped);
 - the adapter's events of the period, at their own level (the clock jumping back: WARN);
 - OK otherwise: fusing odometry and IMU, with or without an absolute pose, is the design.
@@ -88,7 +88,7 @@ def judge(cfg: PoseEkfNodeConfig, initialised: bool, has_absolute: bool,
             reasons.append((Level.WARN, "%s was stale: a gap of %.1f s since the last report"
                             % (sensor.value, worst)))
     age = staleness[Sensor.POSE]
-    if fused[Sensor.POSE] and age is not None and age > cfg.pose_timeout:
+    if fused[Sensor.POSE] and age is not None and age > cfg.absolute_pose_timeout:
         reasons.append((Level.WARN, "absolute pose lost: none applied for %.1f s" % age))
     if stats[Sensor.POSE].reanchored > before[Sensor.POSE].reanchored:
         reasons.append((Level.WARN, "absolute pose re-anchored: the source jumped %.2f m"
@@ -111,7 +111,7 @@ def judge(cfg: PoseEkfNodeConfig, initialised: bool, has_absolute: bool,
     else:
         used = [s.value for s in (Sensor.ODOM, Sensor.IMU) if fused[s] or s is Sensor.ODOM]
         pose_age = staleness[Sensor.POSE]
-        if pose_age is not None and pose_age <= cfg.pose_timeout:
+        if pose_age is not None and pose_age <= cfg.absolute_pose_timeout:
             used.append("absolute pose")
         message = "fusing " + " + ".join(used)
         if not has_absolute:

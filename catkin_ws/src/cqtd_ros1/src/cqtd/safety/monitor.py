@@ -29,7 +29,7 @@ clock.
 import math
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import List, Optional, Sequence, Tuple
+from typing import ClassVar, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -55,6 +55,8 @@ class SafetyLevel(IntEnum):
 class SafetyConfig(StrictModel):
     """Thresholds of the payload monitor (a figure above SLOW slows the team, above STOP stops it)."""
 
+    renamed_keys: ClassVar[Dict[str, str]] = {"pose_timeout": "pose_age_stop_s"}
+
     # Judged on the two fused poses, so the thresholds include both estimators' noise (a few cm
     # each with the default pose source); a rigid payload cannot stretch, so a larger apparent
     # error means a robot slipped or an estimate failed.
@@ -68,7 +70,9 @@ class SafetyConfig(StrictModel):
         None, gt=0.0, le=90.0, description="deg, |heading - side-by-side| (mod 180); None = off")
     relative_yaw_stop_deg: Optional[float] = Field(
         None, gt=0.0, le=90.0, description="deg, |heading - side-by-side| (mod 180); None = off")
-    pose_timeout: float = Field(0.3, gt=0.0, le=10.0, description="s, oldest usable fused pose")
+    pose_age_stop_s: float = Field(0.3, gt=0.0, le=10.0,
+                                   description="s, a fused pose older than this is STOP (and a "
+                                               "monitor update older than this cannot clear one)")
     champ_timeout: float = Field(0.3, gt=0.0, le=10.0, description="s, oldest usable champ_ok")
     tracking_error_slow: float = Field(0.15, gt=0.0, le=10.0, description="m")
     tracking_error_stop: float = Field(0.4, gt=0.0, le=10.0, description="m")
@@ -257,9 +261,9 @@ class PayloadMonitor:
             age = now - stamp
             ages.append(age)
             usable.append(tuple(pose))  # type: ignore[arg-type]
-            if age > cfg.pose_timeout:
-                g.stop("pose of %s is stale (%.2f s > %.2f s)" % (name, age, cfg.pose_timeout))
-            elif age < -cfg.pose_timeout:
+            if age > cfg.pose_age_stop_s:
+                g.stop("pose of %s is stale (%.2f s > %.2f s)" % (name, age, cfg.pose_age_stop_s))
+            elif age < -cfg.pose_age_stop_s:
                 g.stop("pose of %s is stamped %.2f s in the future" % (name, -age))
         for i, name in enumerate(self.names):
             ok, stamp = champ_ok[i], champ_stamps[i]
@@ -386,7 +390,7 @@ class PayloadMonitor:
         if not self._latched:
             return True, "no STOP latched"
         last = self._last
-        if last is None or now - last.stamp > self.config.pose_timeout:
+        if last is None or now - last.stamp > self.config.pose_age_stop_s:
             return False, "cannot clear: the monitor has not evaluated its inputs recently"
         if last.raw_level == SafetyLevel.STOP:
             causes = [r for r in last.reasons if r.startswith("STOP: ")]

@@ -23,7 +23,7 @@ takes ``now`` (s) and reads no clock.
 """
 
 import math
-from typing import Optional, Sequence, Tuple
+from typing import ClassVar, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 from pydantic import Field
@@ -59,14 +59,17 @@ class TrackerConfig(StrictModel):
 class TrackerNodeConfig(StrictModel):
     """tracker_node's private params (config/tracker.yaml; the launch sets robot and folder)."""
 
+    renamed_keys: ClassVar[Dict[str, str]] = {"pose_timeout": "pose_stale_s"}
+
     robot: str = Field("", description="the robot (<robot>.yaml, listed in team.yaml, whose "
                                        "order makes it robot 1 or 2); '' = the namespace")
     calibration_dir: str = Field("", description="calibration folder; '' = the repository's")
     rate: float = Field(30.0, ge=20.0, le=200.0, description="Hz, command rate")
     progress_timeout: float = Field(0.3, gt=0.0, le=2.0,
                                     description="s, /team/progress older than this stops the robot")
-    pose_timeout: float = Field(0.3, gt=0.0, le=2.0,
-                                description="s, odometry/filtered older than this stops the robot")
+    pose_stale_s: float = Field(0.3, gt=0.0, le=2.0,
+                                description="s, odometry/filtered older than this is too old to "
+                                            "track: zero command")
     gains: TrackerConfig = Field(default_factory=TrackerConfig)
 
 
