@@ -50,11 +50,11 @@ def test_a_changed_range_or_type_is_named(nodes_md):
 
 
 def test_a_missing_and_an_extra_key_are_named(nodes_md):
-    # what a rename of the model's key (pose_timeout -> pose_age) looks like to the check
-    text = _replace_once(nodes_md, "| `pose_timeout` | float | `0.5` | (0, 10] |",
+    # what a rename of the model's key (pose_stale_s -> pose_age) looks like to the check
+    text = _replace_once(nodes_md, "| `pose_stale_s` | float | `0.5` | (0, 10] |",
                          "| `pose_age` | float | `0.5` | (0, 10] |")
     assert check(text) == [
-        "team_teleop_node: parameter `pose_timeout` (default 0.5) is missing from docs/nodes.md",
+        "team_teleop_node: parameter `pose_stale_s` (default 0.5) is missing from docs/nodes.md",
         "team_teleop_node: docs/nodes.md documents `pose_age`, which is not one of its "
         "parameters"]
 

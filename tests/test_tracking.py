@@ -293,7 +293,7 @@ def test_the_gate_judges_its_states_in_order_and_commands_only_while_tracking():
     """cqtd.tracking.gate: what tracker_node and cqtd.execution both run."""
     from cqtd.tracking.gate import Progress, TrackerGate
 
-    gate = TrackerGate(0, TrackerConfig(), np.array([0.5, 0.25, 0.5]), pose_timeout=0.3,
+    gate = TrackerGate(0, TrackerConfig(), np.array([0.5, 0.25, 0.5]), pose_stale_s=0.3,
                        progress_timeout=0.3)
     plan = straight_plan()
     pose = (float(plan.robots_xy[0, 0, 0]), float(plan.robots_xy[0, 0, 1]), 0.0)

@@ -109,8 +109,11 @@ class ExecutionConfig(StrictModel):
     planner_rate: float = Field(20.0, ge=5.0, le=100.0, description="Hz, progress clock "
                                                                     "(planner.yaml rate)")
     progress: ProgressConfig = Field(default_factory=ProgressConfig)
-    pose_timeout: float = Field(0.3, gt=0.0, le=5.0,
-                                description="s, older fused poses hold the clock and the trackers")
+    pose_hold_s: float = Field(0.3, gt=0.0, le=5.0,
+                               description="s, older fused poses hold the clock (planner.yaml)")
+    pose_stale_s: float = Field(0.3, gt=0.0, le=5.0,
+                                description="s, older fused poses stop the trackers "
+                                            "(tracker.yaml)")
     tracker_rate: float = Field(30.0, ge=20.0, le=200.0, description="Hz (tracker.yaml rate)")
     progress_timeout: float = Field(0.3, gt=0.0, le=2.0, description="s (tracker.yaml)")
     gains: TrackerConfig = Field(default_factory=TrackerConfig, description="tracker.yaml gains")
@@ -143,7 +146,7 @@ class ExecutionConfig(StrictModel):
         return TransportConfig(goal_tolerance=tol.goal_xy_m,
                                goal_yaw_tolerance_deg=math.degrees(tol.goal_yaw_rad),
                                progress=self.progress, rate=self.planner_rate,
-                               pose_timeout=self.pose_timeout, safety_timeout=self.safety_timeout,
+                               pose_hold_s=self.pose_hold_s, safety_timeout=self.safety_timeout,
                                replan_deviation=self.replan_deviation,
                                replan_cooldown=self.replan_cooldown,
                                max_replans=self.max_replans,
@@ -280,7 +283,7 @@ def execute_plan(emap: ElevationMap, geom: TeamGeometry, task: Task, plan: Plan,
         sims.append(sim)
         estimators.append(_Ekf(cfg.ekf, sim) if cfg.estimator == "ekf"
                           else _Complementary(cfg.pose_gain))
-        trackers.append(TrackerGate(i, cfg.gains, limits[i], cfg.pose_timeout,
+        trackers.append(TrackerGate(i, cfg.gains, limits[i], cfg.pose_stale_s,
                                     cfg.progress_timeout))
         muxes.append(CommandMux(cfg.mux))
         bridges.append(CommandBridge(cfg.bridge, limits[i], accel[i]))

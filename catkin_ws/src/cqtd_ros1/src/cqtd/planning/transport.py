@@ -31,7 +31,7 @@ no safety verdict within ``safety_timeout``), ``preempted``.
 
 import math
 from dataclasses import dataclass
-from typing import List, Optional, Sequence, Tuple
+from typing import ClassVar, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from pydantic import Field
@@ -62,6 +62,8 @@ class TransportConfig(ExecutiveConfig):
     """config/planner.yaml: the executive's settings, the goal loop's, and the node's plumbing
     (robots, map source, worker) -- the one schema of team_planner_node."""
 
+    renamed_keys: ClassVar[Dict[str, str]] = {"pose_timeout": "pose_hold_s"}
+
     robots: List[str] = Field(["go1_a", "go1_b"], min_length=2, max_length=2,
                               description="robot 1 and robot 2 namespaces (relative: beside "
                                           "this node's namespace)")
@@ -70,8 +72,8 @@ class TransportConfig(ExecutiveConfig):
     map_topic: str = Field("/elevation_map", description="grid_map_msgs/GridMap topic")
     map_layer: str = Field("elevation", min_length=1)
     rate: float = Field(20.0, ge=5.0, le=100.0, description="Hz, progress clock and state")
-    pose_timeout: float = Field(0.3, gt=0.0, le=5.0, description="s: older fused poses hold "
-                                                                  "the clock")
+    pose_hold_s: float = Field(0.3, gt=0.0, le=5.0, description="s: older fused poses hold "
+                                                                 "the clock")
     safety_timeout: float = Field(0.3, gt=0.0, le=5.0, description="s")
     wait_for_inputs: float = Field(10.0, ge=0.0, le=60.0,
                                    description="s a goal waits for a map and both poses")
@@ -279,9 +281,9 @@ class Transport:
 
     def fresh_robots(self, now: float) -> Tuple[Optional[np.ndarray], Optional[np.ndarray]]:
         """Both robots' fused xy [2, 2] and yaw [2], or (None, None) when either is older than
-        ``pose_timeout``."""
+        ``pose_hold_s``."""
         poses = self.poses
-        if any(p is None or now - p[0] > self.cfg.pose_timeout for p in poses):
+        if any(p is None or now - p[0] > self.cfg.pose_hold_s for p in poses):
             return None, None
         return (np.array([[p[1], p[2]] for p in poses]),  # type: ignore[index]
                 np.array([p[3] for p in poses]))  # type: ignore[index]

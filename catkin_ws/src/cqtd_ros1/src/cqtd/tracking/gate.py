@@ -6,7 +6,7 @@ States, in the order they are judged: ``no plan`` (none yet), ``bad plan`` (the 
 rejected), ``no progress`` (no clock yet), ``progress stale`` (the clock is older than
 ``progress_timeout``), ``plan_id mismatch`` (the clock runs another plan), ``done``,
 ``inactive`` (the clock holds: planning, teleop), ``pose stale`` (no fused pose within
-``pose_timeout``), ``tracking``. Anything but ``tracking`` commands zero and resets the
+``pose_stale_s``), ``tracking``. Anything but ``tracking`` commands zero and resets the
 controller. The tracking error (distance to the reference) is computed whenever the plan and
 the clock agree and a pose exists, so a person sees it while the robot holds too.
 """
@@ -49,15 +49,15 @@ class TrackerGate:
         robot_index: 0 for robot 1, 1 for robot 2 (its part of the team plan).
         gains: the controller's gains (``TrackerConfig``, tracker.yaml's ``gains``).
         limits: the robot's (v_x_max, v_y_max, omega_max).
-        pose_timeout, progress_timeout: s, the oldest pose and clock it acts on.
+        pose_stale_s, progress_timeout: s, the oldest pose and clock it acts on.
     """
 
     def __init__(self, robot_index: int, gains: TrackerConfig, limits: np.ndarray,
-                 pose_timeout: float, progress_timeout: float) -> None:
+                 pose_stale_s: float, progress_timeout: float) -> None:
         self.idx = int(robot_index)
         self.gains = gains
         self.limits = np.asarray(limits, dtype=np.float64)
-        self.pose_timeout = float(pose_timeout)
+        self.pose_stale_s = float(pose_stale_s)
         self.progress_timeout = float(progress_timeout)
         self.tracker = BodyFrameTracker(gains)
         self.t_ref = float("nan")       # the last reference time, for diagnostics
@@ -76,7 +76,7 @@ class TrackerGate:
                                       self.progress_timeout)
             self.t_ref = progress.t_ref if t_ref is None else t_ref
         pose_ok = pose is not None and pose_received is not None \
-            and now - pose_received <= self.pose_timeout
+            and now - pose_received <= self.pose_stale_s
         same_plan = plan is not None and progress is not None and progress.plan_id == plan_id
 
         if plan is None:
