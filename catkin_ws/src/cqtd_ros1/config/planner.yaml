@@ -5,7 +5,7 @@
 planner: cqtd             # planner name: cqtd, astar, rrtstar or dqn; default cqtd (the diffusion
                           # planner; a missing model -> astar, reported in diagnostics)
 planner_settings: {}      # the planner's config fields to override, e.g. {candidates: 8} for cqtd
-                          # (CQTDConfig, AStarConfig, ...; README "Planner settings"); a wrong
+                          # (CQTDConfig, AStarConfig, ...; docs/planners.md "Planner settings"); a wrong
                           # field is a start-up error; default {} = the planner's defaults
 time_budget: 10.0         # s per planning call when the goal gives none; default 10, range (0, 600]
 replan_deviation: 0.5     # m: replan when a robot is this far from its reference; default 0.5, range (0, 5]

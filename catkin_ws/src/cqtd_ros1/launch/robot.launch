@@ -1,7 +1,7 @@
 <launch>
   <!-- One robot laptop: CHAMP bridge, pose EKF, tracker and command mux for one Go1, in its
        namespace. CHAMP itself (or, with mock:=true, the simulated Go1) provides the robot side
-       of SPEC 7. Multi-machine use: see the README ("Running on the robots"). -->
+       of SPEC 7. Multi-machine use: see docs/field.md. -->
   <!-- namespace and calibration/<robot>.yaml; robot 1 or 2 by its place in team.yaml -->
   <arg name="robot" default="go1_a"/>
   <arg name="calibration_dir" default="$(find cqtd_ros1)/../../../calibration"/>
