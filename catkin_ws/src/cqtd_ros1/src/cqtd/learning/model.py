@@ -10,8 +10,19 @@ Two parts, both plain ``torch.nn`` modules:
   (per-channel scale and bias) from a global code, strided down-sampling and transposed
   up-sampling with skip connections.
 
-``TrajectoryDenoiser`` joins them: the global code concatenates the sinusoidal embedding of the
+````TrajectoryDenoiser`` joins them: the global code concatenates the sinusoidal embedding of the
 diffusion step k, the map code and an embedding of the start / goal poses, c = (H, x_start, x_goal).
+
+Local terrain (``ModelConfig.local_features`` > 0, off in the first models): the map code is one
+vector for the whole 16 m window, too coarse to say where a narrow gap or a low block is. A
+small full-resolution CNN (``LocalTerrainNet``) turns H into a feature map at the window's own
+cells, and the denoiser samples it (bilinear, ``grid_sample``) at every state of the noisy
+trajectory S_k, at points along the payload axis (``local_offsets_m``: by default the two
+robots and the payload centre). The samples go into the U-Net as extra input channels, so each
+state sees the terrain where it is, at every diffusion step. Mapping a state to window
+coordinates needs the normaliser's (x, y, cos psi, sin psi) statistics and the window's side:
+model buffers (``local_frame``), set by training from the normaliser and saved in the
+state dict.
 
 Shapes (B: batch, L: horizon, C: trajectory channels, W: map side in cells), all in the
 normalised space of ``cqtd.learning.normalizer``:
@@ -41,6 +52,9 @@ DEFAULT_CHANNELS = ["x", "y", "cos_psi", "sin_psi", "cos_h1", "sin_h1", "cos_h2"
 #: Start and goal pose features fed to the pose embedding (see ``pose_features``).
 POSE_FEATURES = 9
 
+#: The trajectory channels the local terrain sampling reads: the payload position and yaw.
+LOCAL_CHANNELS = ("x", "y", "cos_psi", "sin_psi")
+
 
 class ModelConfig(StrictModel):
     """Architecture of the denoiser and the data shapes it is built for (stored in config.json)."""
@@ -60,6 +74,17 @@ class ModelConfig(StrictModel):
                                  description="U-Net channel widths per level")
     kernel_size: int = Field(5, ge=1, le=31, description="Conv1d kernel (odd)")
     n_groups: int = Field(8, ge=1, le=64, description="GroupNorm groups (U-Net and encoder)")
+    local_features: int = Field(0, ge=0, le=256,
+                                description="F, channels of the full-resolution terrain features "
+                                            "sampled at each state (0 = off: the map code only)")
+    local_offsets_m: List[float] = Field(
+        default_factory=lambda: [-0.6, 0.0, 0.6], min_length=1, max_length=16,
+        description="m along the payload axis from its centre where each state samples the "
+                    "terrain features (default: robot 1, the payload centre, robot 2 for "
+                    "SPEC 2's D = 1.20 m)")
+    local_layers: int = Field(3, ge=1, le=8,
+                              description="3x3 convolutions of the terrain feature net "
+                                          "(receptive field 2 layers + 1 cells)")
 
     @property
     def channels(self) -> int:
@@ -82,7 +107,17 @@ class ModelConfig(StrictModel):
             if d % self.n_groups:
                 raise ValueError("down_dims entry %d is not divisible by n_groups %d"
                                  % (d, self.n_groups))
+        if self.local_features:
+            missing = [n for n in LOCAL_CHANNELS if n not in self.channel_names]
+            if missing:
+                raise ValueError("local_features needs the trajectory channels %s (missing %s)"
+                                 % (list(LOCAL_CHANNELS), missing))
         return self
+
+    @property
+    def local_channels(self) -> int:
+        """Extra U-Net input channels: F features at each of the sample points (0 when off)."""
+        return self.local_features * len(self.local_offsets_m)
 
 
 def _encoder_groups(channels: int, n_groups: int) -> int:
@@ -140,6 +175,45 @@ class HeightMapEncoder(nn.Module):
     def forward(self, height: torch.Tensor) -> torch.Tensor:
         h = self.stages(self.stem(height))
         return self.head(h.mean(dim=(2, 3)))
+
+
+class LocalTerrainNet(nn.Module):
+    """Full-resolution terrain features: ``local_layers`` 3x3 convolutions (GroupNorm, Mish),
+    no striding, so feature [i, j] describes the terrain around window cell [i, j].
+
+    (B, map_channels, W, W) -> (B, local_features, W, W).
+    """
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        f, layers, c_in = config.local_features, [], config.map_channels
+        for _ in range(config.local_layers):
+            layers += [nn.Conv2d(c_in, f, 3, padding=1), nn.GroupNorm(_encoder_groups(f, 4), f),
+                       nn.Mish()]
+            c_in = f
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, height: torch.Tensor) -> torch.Tensor:
+        return self.net(height)
+
+
+class Condition(tuple):
+    """What ``TrajectoryDenoiser.encode`` returns with local terrain on: (code (B, D), terrain
+    features (B, F, W, W), window centre (B, 2) in task-frame metres). ``expand(n, -1)`` and
+    ``shape`` behave as the plain code tensor's, so the sampler treats both alike."""
+
+    __slots__ = ()
+
+    def __new__(cls, code: torch.Tensor, features: torch.Tensor, centre: torch.Tensor):
+        return super().__new__(cls, (code, features, centre))
+
+    @property
+    def shape(self):
+        return self[0].shape
+
+    def expand(self, n: int, *_rest) -> "Condition":
+        code, feat, centre = self
+        return Condition(code.expand(n, -1), feat.expand(n, -1, -1, -1), centre.expand(n, -1))
 
 
 # ----------------------------------------------------------------------------- 1-D U-Net
@@ -203,9 +277,9 @@ class ConditionalUnet1D(nn.Module):
     """
 
     def __init__(self, channels: int, cond_dim: int, down_dims: List[int], kernel_size: int,
-                 n_groups: int) -> None:
+                 n_groups: int, extra_in: int = 0) -> None:
         super().__init__()
-        dims = [channels] + list(down_dims)
+        dims = [channels + extra_in] + list(down_dims)
         pairs = list(zip(dims[:-1], dims[1:]))
 
         def block(c_in: int, c_out: int) -> ConditionalResidualBlock1D:
@@ -276,7 +350,47 @@ class TrajectoryDenoiser(nn.Module):
                                           nn.Linear(config.pose_embed_dim, config.pose_embed_dim))
         cond_dim = d + config.map_code_dim + config.pose_embed_dim
         self.unet = ConditionalUnet1D(config.channels, cond_dim, config.down_dims,
-                                      config.kernel_size, config.n_groups)
+                                      config.kernel_size, config.n_groups,
+                                      extra_in=config.local_channels)
+        if config.local_features:
+            self.local_net = LocalTerrainNet(config)
+            names = list(config.channel_names)
+            self._local_idx = [names.index(n) for n in LOCAL_CHANNELS]
+            self.register_buffer("local_offsets", torch.tensor(config.local_offsets_m,
+                                                               dtype=torch.float32))
+            # (offset, scale) of x, y, cos psi, sin psi as the normaliser maps them, and the
+            # window side (m): set by ``set_local_frame``, kept in the state dict
+            self.register_buffer("local_frame", torch.tensor([[0.0, 0.0, 0.0, 0.0],
+                                                              [1.0, 1.0, 1.0, 1.0]]))
+            self.register_buffer("local_window_m", torch.tensor(16.0))
+
+    def set_local_frame(self, traj_offset, traj_scale, window_m: float) -> None:
+        """The normaliser's per-channel trajectory (offset, scale) and the height window's side
+        (m), which map a normalised state to its place in the window (local terrain only)."""
+        if not self.config.local_features:
+            return
+        idx = self._local_idx
+        frame = torch.tensor([[float(traj_offset[i]) for i in idx],
+                              [float(traj_scale[i]) for i in idx]])
+        self.local_frame.copy_(frame)
+        self.local_window_m.fill_(float(window_m))
+
+    def local_terrain(self, x: torch.Tensor, features: torch.Tensor,
+                      centre: torch.Tensor) -> torch.Tensor:
+        """Terrain features at each state's sample points: x (B, L, C) normalised, features
+        (B, F, W, W), centre (B, 2) m -> (B, F * P, L), P = len(local_offsets_m); points
+        outside the window read 0."""
+        off, scale = self.local_frame[0], self.local_frame[1]
+        pose = x[..., self._local_idx] * scale + off  # (B, L, 4): x, y (m), cos, sin
+        heading = pose[..., 2:4] / pose[..., 2:4].norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        pts = (pose[..., None, 0:2] + self.local_offsets[None, None, :, None]
+               * heading[..., None, :])  # (B, L, P, 2) task-frame m
+        grid = (pts - centre[:, None, None, :]) / (0.5 * self.local_window_m)
+        # grid_sample: x indexes columns (task-frame x), y rows (task-frame y), as the window
+        sampled = F.grid_sample(features, grid.to(features.dtype), mode="bilinear",
+                                padding_mode="zeros", align_corners=False)  # (B, F, L, P)
+        b, f, length, p = sampled.shape
+        return sampled.permute(0, 1, 3, 2).reshape(b, f * p, length)
 
     def encode(self, height: torch.Tensor, start: torch.Tensor,
                goal: torch.Tensor) -> torch.Tensor:
@@ -285,8 +399,14 @@ class TrajectoryDenoiser(nn.Module):
         if tuple(height.shape[1:]) != expected:
             raise ValueError("height map shape %s, the model expects (B, %d, %d, %d)"
                              % (tuple(height.shape), *expected))
-        return torch.cat((self.map_encoder(height), self.pose_encoder(pose_features(start, goal))),
+        code = torch.cat((self.map_encoder(height), self.pose_encoder(pose_features(start, goal))),
                          dim=-1)
+        if not self.config.local_features:
+            return code
+        # the window is centred on the start-goal midpoint; the task frame starts at the start
+        goal_xy = goal[:, :2] * self.local_frame[1, :2] + self.local_frame[0, :2]
+        start_xy = start[:, :2] * self.local_frame[1, :2] + self.local_frame[0, :2]
+        return Condition(code, self.local_net(height), 0.5 * (start_xy + goal_xy))
 
     def denoise(self, x: torch.Tensor, k, cond_code: torch.Tensor) -> torch.Tensor:
         """Noise estimate for S_k: x (B, L, C), k (B,) or int, code (B, D) -> (B, L, C).
@@ -302,8 +422,18 @@ class TrajectoryDenoiser(nn.Module):
             k = k.expand(cond_code.shape[0])
         elif cond_code.shape[0] == 1 and k.shape[0] > 1:
             cond_code = cond_code.expand(k.shape[0], -1)
+        inp = x.transpose(1, 2)
+        if isinstance(cond_code, Condition):
+            cond_code, features, centre = cond_code
+            if features.shape[0] != x.shape[0]:  # one condition for the whole batch
+                features = features.expand(x.shape[0], -1, -1, -1)
+                centre = centre.expand(x.shape[0], -1)
+            inp = torch.cat((inp, self.local_terrain(x, features, centre)), dim=1)
+        elif self.config.local_features:
+            raise ValueError("this model samples local terrain: pass the Condition that "
+                             "encode() returns")
         code = torch.cat((self.step_encoder(k), cond_code), dim=-1)
-        return self.unet(x.transpose(1, 2), code).transpose(1, 2)
+        return self.unet(inp, code).transpose(1, 2)
 
     def forward(self, x: torch.Tensor, k, height: torch.Tensor, start: torch.Tensor,
                 goal: torch.Tensor) -> torch.Tensor:
@@ -311,7 +441,8 @@ class TrajectoryDenoiser(nn.Module):
 
 
 def parameter_counts(model: TrajectoryDenoiser) -> Tuple[int, int, int]:
-    """(total, map encoder, U-Net) trainable parameter counts."""
+    """(total, map encoder, U-Net) trainable parameter counts (the local terrain net, when
+    there is one, counts in the total only)."""
     def count(m: nn.Module) -> int:
         return sum(p.numel() for p in m.parameters() if p.requires_grad)
     return count(model), count(model.map_encoder), count(model.unet)

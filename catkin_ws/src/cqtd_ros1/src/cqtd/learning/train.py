@@ -432,6 +432,8 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
 
     torch.manual_seed(config.seed)
     model = TrajectoryDenoiser(config.model)
+    model.set_local_frame(normalizer.traj.offset, normalizer.traj.scale,
+                          config.condition.window_m)  # local terrain only; a no-op otherwise
     ema = copy.deepcopy(model).requires_grad_(False)
     model.to(device)
     ema.to(device)
