@@ -150,3 +150,25 @@ def test_trained_model_keeps_its_frame_and_samples(tmp_path):
     out = conditional_sample(ckpt.model, cond, (5, L, 8), sched,
                              generator=torch.Generator().manual_seed(0))
     assert out.shape == (5, L, 8) and torch.isfinite(out).all()
+
+
+def test_a_model_without_local_terrain_extends_to_one_that_computes_the_same():
+    from cqtd.learning.train import extend_state_dict
+
+    plain = model(LOCAL.model_copy(update={"local_features": 0}), seed=1)
+    local = model(seed=2)
+    local.load_state_dict(extend_state_dict(local, plain.state_dict()))
+    g = torch.Generator().manual_seed(5)
+    height = torch.randn(2, 2, W, W, generator=g)
+    start, goal = torch.randn(2, 3, generator=g), torch.randn(2, 4, generator=g)
+    x = torch.randn(2, 16, 8, generator=g)
+    with torch.no_grad():
+        want = plain(x, torch.tensor([5, 60]), height, start, goal)
+        got = local(x, torch.tensor([5, 60]), height, start, goal)
+    assert torch.allclose(got, want, atol=1e-6)
+    # and the new weights are there to train: the terrain net reaches the output once they move
+    with torch.no_grad():
+        first = local.unet.down[0][0].blocks[0].block[0].weight
+        first[:, 8:] = 0.1
+        moved = local(x, torch.tensor([5, 60]), height, start, goal)
+    assert not torch.allclose(moved, want, atol=1e-4)

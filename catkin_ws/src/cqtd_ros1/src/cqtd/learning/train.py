@@ -337,6 +337,37 @@ def train(config: TrainConfig, train_samples: Dict[str, np.ndarray],
             dist.destroy_process_group()
 
 
+def extend_state_dict(model: torch.nn.Module, old: Dict[str, torch.Tensor]
+                      ) -> Dict[str, torch.Tensor]:
+    """``old`` (a model's state dict) fitted to ``model``, which may add local terrain to it:
+    the U-Net's first convolutions take the extra input channels with zero weights, and the
+    terrain net and its frame buffers keep ``model``'s own initial values, so the extended model
+    computes exactly what the old one did until training moves the new weights. Without local
+    terrain on either side this is ``old`` itself."""
+    new = model.state_dict()
+    if set(old) == set(new) and all(old[k].shape == new[k].shape for k in old):
+        return old
+    out = {}
+    for key, value in new.items():
+        if key not in old:
+            if not key.startswith(("local_net.", "local_")):
+                raise TrainError("init-from: the checkpoint has no %s" % key)
+            out[key] = value
+            continue
+        prev = old[key]
+        if prev.shape == value.shape:
+            out[key] = prev
+        elif (prev.ndim == value.ndim == 3 and prev.shape[0] == value.shape[0]
+              and prev.shape[2] == value.shape[2] and prev.shape[1] < value.shape[1]):
+            wide = torch.zeros_like(value)  # Conv1d (out, in, k): the extra inputs weigh 0
+            wide[:, :prev.shape[1]] = prev
+            out[key] = wide
+        else:
+            raise TrainError("init-from: %s is %s in the checkpoint, %s here"
+                             % (key, list(prev.shape), list(value.shape)))
+    return out
+
+
 def _initial(folder: str, config: TrainConfig) -> Checkpoint:
     """The checkpoint a fresh run starts from, checked against the run's config."""
     try:
@@ -352,6 +383,10 @@ def _initial(folder: str, config: TrainConfig) -> Checkpoint:
                 t.pop(key, None)
                 o.pop(key, None)
         diff = sorted(k for k in o if t.get(k) != o[k])
+        if name == "model" and not t.get("local_features") and o.get("local_features"):
+            # local terrain added to a model without it: extended by zero weights (below)
+            diff = [k for k in diff if k not in ("local_features", "local_offsets_m",
+                                                 "local_layers")]
         if diff:
             raise TrainError("init-from %s: its %s config differs from this run's in %s"
                              % (folder, name, ", ".join(diff)))
@@ -443,8 +478,9 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
     gen = torch.Generator().manual_seed(config.seed * 1000 + rank)  # k and noise, per rank
     losses, val_losses, start_step = [], [], 0  # type: List[float], List[Tuple[int, float]], int
     if initial is not None and state is None:
-        model.load_state_dict(initial.model.state_dict())
-        ema.load_state_dict(initial.model.state_dict())
+        weights = extend_state_dict(model, initial.model.state_dict())
+        model.load_state_dict(weights)
+        ema.load_state_dict(weights)
     loss_fn = _loss(config, schedule, initial, device)
     if state is not None:
         model.load_state_dict(state["model"])
