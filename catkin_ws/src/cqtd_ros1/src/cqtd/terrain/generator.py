@@ -18,7 +18,7 @@ the gates. Tasks start on one side of every barrier and end on the other.
 Maps may be non-square (``size_y_m``). Terrain families (``cqtd.terrain.families``) add their
 own terrain through ``TerrainFeatures`` (drawn from their own random stream) and bands of the
 travel axis that tasks cross; with none, every map and task is what it was before they existed
-(``tests/test_terrain_families.py`` holds fingerprints of maps from before).
+(``tests/core/terrain/test_terrain_families.py`` holds fingerprints of maps from before).
 """
 
 import math
