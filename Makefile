@@ -1,6 +1,7 @@
 # Entry points; the work is done by the scripts in scripts/ (all tools run from .venv).
 #   make setup   ROS packages, .venv, Python deps, catkin workspace (idempotent, fast when done)
 #   make test    Python 3.8 check + pytest (scripts/run_tests.sh)
+#   make test-fast  Python 3.8 check + the core tests that are not slow (-m "core and not slow")
 #   make py38    the Python 3.8 check only
 #   make demo    the simulated two-robot mission through the ROS graph, writing into $(OUT)
 #   make plan-demo  plan and check one transport offline (no ROS), writing into $(OUT)
@@ -19,7 +20,7 @@ CHAOS_REPEAT ?= 5
 CHAOS_CASES ?=
 SOAK_MISSIONS ?= 4
 
-.PHONY: setup demo plan-demo chaos soak test py38 clean
+.PHONY: setup demo plan-demo chaos soak test test-fast py38 clean
 
 setup:
 	scripts/setup.sh
@@ -40,6 +41,9 @@ soak: setup
 
 test: setup
 	scripts/run_tests.sh
+
+test-fast: setup
+	scripts/run_tests.sh -m "core and not slow"
 
 py38: setup
 	scripts/check_py38.sh
