@@ -279,7 +279,7 @@ def _repository_files():
         dirs[:] = [d for d in dirs if d not in skip
                    and os.path.relpath(os.path.join(root, d), REPO_ROOT) not in skip]
         for f in files:
-            st = os.stat(os.path.join(root, f))
+            st = os.lstat(os.path.join(root, f))   # a link's own entry (ROS logs' dangling "latest")
             out.add((os.path.relpath(os.path.join(root, f), REPO_ROOT), st.st_size,
                      st.st_mtime_ns))
     return out
