@@ -268,16 +268,16 @@ def test_pass_through_splits_after_the_subcommand():
 
 
 def _repository_files():
-    """(path, size, mtime) of every file in the repository but its environment, build outputs
-    and Python caches."""
+    """(path, size, mtime) of every file in the repository but its environment, build outputs,
+    Python caches and the datasets' folder (a dataset generation may run beside the tests)."""
     from cqtd.learning.model_folder import REPO_ROOT
 
-    skip = {".git", ".venv", "__pycache__", ".pytest_cache", "catkin_ws/build", "catkin_ws/devel",
-            "catkin_ws/install"}
+    skip_names = {".git", ".venv", "__pycache__", ".pytest_cache"}
+    skip_paths = {"catkin_ws/build", "catkin_ws/devel", "catkin_ws/install", "data"}
     out = set()
     for root, dirs, files in os.walk(REPO_ROOT):
-        dirs[:] = [d for d in dirs if d not in skip
-                   and os.path.relpath(os.path.join(root, d), REPO_ROOT) not in skip]
+        dirs[:] = [d for d in dirs if d not in skip_names
+                   and os.path.relpath(os.path.join(root, d), REPO_ROOT) not in skip_paths]
         for f in files:
             st = os.lstat(os.path.join(root, f))   # a link's own entry (ROS logs' dangling "latest")
             out.add((os.path.relpath(os.path.join(root, f), REPO_ROOT), st.st_size,
