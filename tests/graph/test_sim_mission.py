@@ -74,7 +74,8 @@ def test_one_robot_silent_stops_both_within_0_3_s(tmp_path):
 
     task = Task((2.0, 4.0, math.pi / 2), (8.0, 4.0, float("nan")),
                 default_start_headings(math.pi / 2))
-    rep, out = _mission(tmp_path, task, "silent_after_a:=15", timeout=45.0)
+    # 3 s after the robots first move, however long the graph took to start (fault_clock)
+    rep, out = _mission(tmp_path, task, "silent_after_a:=3", "fault_clock:=moving", timeout=45.0)
     assert not rep["success"]
     # the STOP ends the goal, and the client is told why
     assert "team STOP" in rep["message"] and "go1_a" in rep["message"], rep["message"]

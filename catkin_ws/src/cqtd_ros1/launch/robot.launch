@@ -11,6 +11,7 @@
   <arg name="seed" default="0"/>                  <!-- mock: noise seed -->
   <arg name="silent_after" default="-1"/>         <!-- mock fault: CHAMP silent after s (-1 never) -->
   <arg name="pose_dropout_after" default="-1"/>   <!-- mock fault: no absolute pose after s -->
+  <arg name="fault_clock" default="start"/>       <!-- mock faults count from: start | moving -->
   <!-- The pose EKF's start (config/ekf.yaml initial_pose): "odometry" (a Go1 in the field: the
        first odom/raw pose; map = that frame until an absolute pose anchors it), "param" (at
        initial_x/y/yaw in map: place both robots of a team at known poses without an absolute
@@ -82,6 +83,7 @@
       <param name="sim/seed" value="$(arg seed)"/>
       <param name="silent_after" value="$(arg silent_after)"/>
       <param name="pose_dropout_after" value="$(arg pose_dropout_after)"/>
+      <param name="fault_clock" value="$(arg fault_clock)"/>
     </node>
   </group>
 </launch>

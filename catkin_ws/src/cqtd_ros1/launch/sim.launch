@@ -9,9 +9,11 @@
   <arg name="record" default="true"/>
   <arg name="log_dir" default="$(env HOME)/cqtd_trials"/>
   <arg name="trial_id" default=""/>
-  <!-- Fault injection (s after start; -1 = never): a robot's CHAMP falls silent. -->
+  <!-- Fault injection (-1 = never): a robot's CHAMP falls silent s after fault_clock's origin
+       (start: the mock's first step; moving: its first nonzero command). -->
   <arg name="silent_after_a" default="-1"/>
   <arg name="silent_after_b" default="-1"/>
+  <arg name="fault_clock" default="start"/>
   <!-- The team planner's map: false = the task file's (the default), true = the GridMap topic
        map_topic, as on the robots (a sim tool then publishes the map; the payload monitor and
        the simulated robots keep the task file's terrain). -->
@@ -38,6 +40,7 @@
     <arg name="task_index" value="$(arg task_index)"/>
     <arg name="seed" value="1"/>
     <arg name="silent_after" value="$(arg silent_after_a)"/>
+    <arg name="fault_clock" value="$(arg fault_clock)"/>
   </include>
   <include file="$(find cqtd_ros1)/launch/robot.launch">
     <arg name="robot" value="go1_b"/>
@@ -47,6 +50,7 @@
     <arg name="task_index" value="$(arg task_index)"/>
     <arg name="seed" value="2"/>
     <arg name="silent_after" value="$(arg silent_after_b)"/>
+    <arg name="fault_clock" value="$(arg fault_clock)"/>
   </include>
   <node pkg="go1_champ_bridge" type="sim_payload_node" name="sim_payload" ns="team" output="log">
     <rosparam file="$(find go1_champ_bridge)/config/sim_payload.yaml" command="load"/>

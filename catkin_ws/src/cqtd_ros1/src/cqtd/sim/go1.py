@@ -429,9 +429,14 @@ class MockChampConfig(StrictModel):
     robot: str = Field("", description="calibration file name (<robot>.yaml); '' = the last "
                                        "component of the node's namespace")
     gait: bool = Field(True, description="joint_states oscillate while walking (else static)")
-    silent_after: float = Field(-1.0, description="s after start: stop odom/raw and imu/data "
-                                                  "(fault tests); < 0 = never")
-    pose_dropout_after: float = Field(-1.0, description="s after start: stop pose; < 0 = never")
+    silent_after: float = Field(-1.0, description="s after fault_clock's origin: stop odom/raw "
+                                                  "and imu/data (fault tests); < 0 = never")
+    pose_dropout_after: float = Field(-1.0, description="s after fault_clock's origin: stop "
+                                                        "pose; < 0 = never")
+    fault_clock: Literal["start", "moving"] = Field(
+        "start", description="what silent_after and pose_dropout_after count from: the first "
+                             "simulation step ('start') or the first nonzero command "
+                             "('moving': a fault mid-transport however long start-up takes)")
     bag: str = Field("", description="replay mode: the bag file")
     replay_namespace: str = Field("", description="replay mode: the bag's robot namespace "
                                                   "(e.g. /go1_a); '' = this node's namespace")
