@@ -272,3 +272,34 @@ def test_training_on_several_dataset_folders_uses_all_their_samples(built, tmp_p
                               "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "different height windows" in err and "wide" in err
+
+
+def test_code_revision_reads_a_checkout_and_a_worktree(tmp_path):
+    """The manifest's code_revision: HEAD's commit in a plain checkout (loose ref, then packed)
+    and in a git worktree (whose .git is a file); None outside a repository."""
+    import subprocess
+
+    from cqtd.learning.dataset import code_revision
+
+    def git(*args, cwd=tmp_path / "repo"):
+        return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args],
+                              cwd=str(cwd), check=True, stdout=subprocess.PIPE,
+                              universal_newlines=True).stdout.strip()
+
+    (tmp_path / "repo" / "sub").mkdir(parents=True)
+    git("init", "-q")
+    (tmp_path / "repo" / "sub" / "f").write_text("x")
+    git("add", ".")
+    git("commit", "-qm", "one")
+    head = git("rev-parse", "HEAD")
+    assert code_revision(str(tmp_path / "repo" / "sub")) == head
+    git("worktree", "add", "-q", "-b", "other", str(tmp_path / "wt"))
+    (tmp_path / "wt" / "g").write_text("y")
+    git("add", ".", cwd=tmp_path / "wt")
+    git("commit", "-qm", "two", cwd=tmp_path / "wt")
+    assert code_revision(str(tmp_path / "wt" / "sub")) == git("rev-parse", "HEAD",
+                                                              cwd=tmp_path / "wt") != head
+    git("pack-refs", "--all")
+    assert code_revision(str(tmp_path / "repo")) == head
+    assert code_revision(str(tmp_path / "wt")) != head
+    assert code_revision(str(tmp_path)) is None          # pytest's tmp folder: no repository

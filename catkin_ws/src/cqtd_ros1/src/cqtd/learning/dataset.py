@@ -434,29 +434,41 @@ def _atomic_json(path: str, obj: Any) -> None:
     write_text_atomic(path, json.dumps(obj, indent=1, sort_keys=False) + "\n")
 
 
-def code_revision() -> Optional[str]:
-    """The commit of the repository holding this file (read from .git, no git process), or
-    None where there is no repository."""
-    d = os.path.dirname(os.path.abspath(__file__))
+def code_revision(start: Optional[str] = None) -> Optional[str]:
+    """The commit of the repository holding ``start`` (default: this file) read from .git (no
+    git process), or None where there is no repository. A worktree's ``.git`` is a file naming
+    its git folder, whose ``commondir`` holds the refs."""
+    d = os.path.abspath(start or os.path.dirname(os.path.abspath(__file__)))
     while True:
         git = os.path.join(d, ".git")
-        if os.path.isdir(git):
+        if os.path.exists(git):
             break
         parent = os.path.dirname(d)
         if parent == d:
             return None
         d = parent
     try:
+        if os.path.isfile(git):                       # a worktree: "gitdir: <folder>"
+            with open(git) as f:
+                line = f.read().strip()
+            if not line.startswith("gitdir:"):
+                return None
+            git = os.path.join(d, line.split(":", 1)[1].strip())
+        common = git
+        if os.path.isfile(os.path.join(git, "commondir")):
+            with open(os.path.join(git, "commondir")) as f:
+                common = os.path.join(git, f.read().strip())
         with open(os.path.join(git, "HEAD")) as f:
             head = f.read().strip()
         if not head.startswith("ref:"):
             return head or None
         ref = head.split(":", 1)[1].strip()
-        path = os.path.join(git, ref)
-        if os.path.isfile(path):
-            with open(path) as f:
-                return f.read().strip() or None
-        packed = os.path.join(git, "packed-refs")
+        for folder in (git, common):
+            path = os.path.join(folder, ref)
+            if os.path.isfile(path):
+                with open(path) as f:
+                    return f.read().strip() or None
+        packed = os.path.join(common, "packed-refs")
         if os.path.isfile(packed):
             with open(packed) as f:
                 for line in f:
