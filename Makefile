@@ -43,7 +43,7 @@ test: setup
 	scripts/run_tests.sh
 
 test-fast: setup
-	scripts/run_tests.sh -m "core and not slow"
+	scripts/run_tests.sh -m "core and not slow" -n 2 --dist loadscope
 
 py38: setup
 	scripts/check_py38.sh
