@@ -27,12 +27,19 @@
        publishes odometry/filtered and map -> odom only. false: one filter, odom -> base is the
        raw odometry pose. -->
   <arg name="two_filter" default="false"/>
+  <!-- Niceness of this robot's command chain (and of the mock, which stands in for the robot):
+       above a laptop's other work, so that a CPU-heavy process beside the stack cannot starve
+       the loops the safety chain watches. A negative value needs CAP_SYS_NICE or a limits.conf
+       "nice" entry for the user (docs/field.md); without it nice(1) says "cannot set niceness"
+       in the node's log and the node runs at the normal priority. 0 = as launched. -->
+  <arg name="chain_nice" default="-10"/>
 
   <!-- Every node of the command chain beats on <ns>/heartbeat (the payload monitor supervises
        them: a dead node is a coupled STOP naming it) and is respawned: a respawned node starts
        at zero, and the STOP its restart latched needs /team/clear_stop. -->
   <group ns="$(arg robot)">
     <node pkg="go1_champ_bridge" type="champ_bridge_node" name="champ_bridge" output="log"
+          launch-prefix="nice -n $(arg chain_nice)"
           respawn="true" respawn_delay="1">
       <rosparam file="$(find go1_champ_bridge)/config/bridge.yaml" command="load"/>
       <param name="robot" value="$(arg robot)"/>
@@ -41,12 +48,14 @@
     <!-- The last hop: holds CHAMP at zero when the bridge's cmd_vel stops (runs beside CHAMP,
          independent of the bridge process). -->
     <node pkg="go1_champ_bridge" type="cmd_watchdog_node" name="cmd_watchdog" output="log"
+          launch-prefix="nice -n $(arg chain_nice)"
           respawn="true" respawn_delay="1">
       <rosparam file="$(find go1_champ_bridge)/config/watchdog.yaml" command="load"/>
       <param name="robot" value="$(arg robot)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
     </node>
     <node pkg="cqtd_ros1" type="pose_ekf_node" name="pose_ekf" output="log"
+          launch-prefix="nice -n $(arg chain_nice)"
           respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/ekf.yaml" command="load"/>
       <param name="filter/initial_pose/source" value="$(arg ekf_start)"/>
@@ -56,24 +65,26 @@
       <param name="instance" value="$(eval 'map' if arg('two_filter') else 'single')"/>
     </node>
     <node if="$(arg two_filter)" pkg="cqtd_ros1" type="pose_ekf_node" name="pose_ekf_odom"
-          output="log" respawn="true" respawn_delay="1">
+          output="log" launch-prefix="nice -n $(arg chain_nice)" respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/ekf.yaml" command="load"/>
       <param name="instance" value="odom"/>
       <rosparam param="filter/pose/fuse">[]</rosparam>
       <remap from="odometry/filtered" to="odometry/local"/>
     </node>
     <node pkg="cqtd_ros1" type="tracker_node" name="tracker" output="log"
+          launch-prefix="nice -n $(arg chain_nice)"
           respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/tracker.yaml" command="load"/>
       <param name="robot" value="$(arg robot)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
     </node>
     <node pkg="cqtd_ros1" type="cmd_mux_node" name="cmd_mux" output="log"
+          launch-prefix="nice -n $(arg chain_nice)"
           respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/mux.yaml" command="load"/>
     </node>
     <node if="$(arg mock)" pkg="go1_champ_bridge" type="mock_champ_node" name="mock_champ"
-          output="log">
+          output="log" launch-prefix="nice -n $(arg chain_nice)">
       <rosparam file="$(find go1_champ_bridge)/config/mock.yaml" command="load"/>
       <param name="robot" value="$(arg robot)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>

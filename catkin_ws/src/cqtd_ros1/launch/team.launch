@@ -9,9 +9,13 @@
   <arg name="record" default="true"/>             <!-- log the trial: bag + metadata -->
   <arg name="log_dir" default="$(env HOME)/cqtd_trials"/>
   <arg name="trial_id" default=""/>               <!-- "" = trial_<UTC time> -->
+  <!-- Niceness of the planner node (its progress clock; its worker adds worker_nice), the
+       payload monitor and team teleop: as robot.launch's chain_nice. -->
+  <arg name="chain_nice" default="-10"/>
 
   <group ns="team">
     <node pkg="cqtd_ros1" type="team_planner_node" name="team_planner" output="log"
+          launch-prefix="nice -n $(arg chain_nice)"
           respawn="true" respawn_delay="1">
       <rosparam file="$(find cqtd_ros1)/config/planner.yaml" command="load"/>
       <param name="planner" value="$(arg planner)"/>
@@ -20,6 +24,7 @@
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
     </node>
     <node pkg="cqtd_ros1" type="payload_monitor_node" name="payload_monitor" output="log"
+          launch-prefix="nice -n $(arg chain_nice)"
           respawn="true" respawn_delay="1" clear_params="true">
       <rosparam file="$(find cqtd_ros1)/config/safety.yaml" command="load"/>
       <param name="map_file" value="$(arg map_file)"/>
@@ -31,6 +36,7 @@
          here in /team they become those nodes' private params. -->
     <rosparam file="$(find cqtd_ros1)/config/teleop.yaml" command="load"/>
     <node pkg="cqtd_ros1" type="team_teleop_node" name="team_teleop" output="log"
+          launch-prefix="nice -n $(arg chain_nice)"
           respawn="true" respawn_delay="1">
       <!-- teleop is limited by the same calibration as the rest of the team -->
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
