@@ -79,6 +79,8 @@ def test_one_robot_silent_stops_both_within_0_3_s(tmp_path):
     assert not rep["success"]
     # the STOP ends the goal, and the client is told why
     assert "team STOP" in rep["message"] and "go1_a" in rep["message"], rep["message"]
+    # an aborted goal still reports how long it ran and how far the team walked (3 s of it)
+    assert rep["duration_s"] > 3.0 and rep["path_length_m"] > 0.3, rep
     reactions = stop_reactions(os.path.join(out, "demo_trial.bag"))
     assert reactions, "no STOP was logged"
     first = reactions[0]
