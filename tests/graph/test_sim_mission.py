@@ -27,7 +27,7 @@ def _mission(tmp_path, task, *launch_args, timeout=120.0):
                            "--timeout", str(timeout), "--json", report]
                           + ["--launch-arg=" + a for a in launch_args],
                           env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                          universal_newlines=True, timeout=timeout + 120)
+                          universal_newlines=True, timeout=timeout + 240)  # + SERVER_START_S
     assert os.path.isfile(report), proc.stdout[-3000:]
     with open(report) as f:
         return json.load(f), out

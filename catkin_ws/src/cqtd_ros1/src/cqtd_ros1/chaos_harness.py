@@ -35,7 +35,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from cqtd_ros1.mission import free_port, stop_process_group
+from cqtd_ros1.mission import SERVER_START_S, free_port, stop_process_group
 
 INF = float("inf")
 
@@ -310,7 +310,7 @@ class Trial:
         self.event("launched sim.launch (%s, planner %s%s)" % (
             g.name, self.planner, ", map from the topic" if map_from_topic else ""))
         self.client = actionlib.SimpleActionClient("/team/transport", TransportAction)
-        if not self.client.wait_for_server(rospy.Duration(90.0)):
+        if not self.client.wait_for_server(rospy.Duration(SERVER_START_S)):
             raise CaseError("the transport action server did not come up")
         ok = self.wait(lambda: any(m[2] == 0 for m in self.series["/team/safety"]), 60.0)
         t_ok = next((m[0] for m in self.series["/team/safety"] if m[2] == 0), None)

@@ -18,6 +18,13 @@ from typing import List, Optional
 
 import numpy as np
 
+from cqtd.planning.worker import DEFAULT_START_TIMEOUT_S
+
+
+#: s to wait for the transport action server: the planner node offers it once its worker's
+#: planner is built, which may take up to the worker's start timeout (the model loads there).
+SERVER_START_S = DEFAULT_START_TIMEOUT_S + 30.0
+
 
 @dataclass
 class MissionReport:
@@ -134,7 +141,7 @@ def _drive(task, report: MissionReport, timeout_s: float, verbose: bool,
     subs.append(rospy.Subscriber("/sim/mount_distance", Float64,
                                  lambda m: errors.append(abs(m.data - D)), queue_size=50))
     client = actionlib.SimpleActionClient("/team/transport", TransportAction)
-    if not client.wait_for_server(rospy.Duration(60.0)):
+    if not client.wait_for_server(rospy.Duration(SERVER_START_S)):
         report.message = "the transport action server did not come up (see launch.log)"
         return
     goal = TransportGoal(payload_goal=Pose2D(task.goal[0], task.goal[1],
