@@ -20,7 +20,7 @@ from ros_harness import REPO
 #: the standing graph (the e-stop exercised) and a clean start-up.
 FAST_SUBSET = ["kill_champ_bridge.in_line", "kill_tracker.side_by_side",
                "kill_payload_monitor.side_by_side", "odom_future_stamp", "map_empty_layer",
-               "kill_trial_logger.side_by_side", "preflight", "startup"]
+               "kill_trial_logger.side_by_side", "preflight", "stall_pose_ekf", "startup"]
 
 
 # ------------------------------------------------------------------ measurements

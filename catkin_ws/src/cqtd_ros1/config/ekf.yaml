@@ -21,6 +21,11 @@ odom_frame: ""
 base_frame: ""
 # Rate of odometry/filtered and the TF broadcast once initialised. Hz, default 50, range (0, 1000].
 publish_rate: 50.0
+# Messages kept per input topic (sensors/odom, sensors/imu, pose) while the node is busy; older
+# ones are dropped, so after a stall (a CPU-starved laptop, a paused process) the filter goes on
+# from the newest instead of working through a backlog in which every message arrives late and
+# replays the history after it. At 50 Hz, 5 is 0.1 s. int, default 5, range [1, 1000].
+input_queue: 5
 # Diagnostics WARN when no odometry was applied for longer than this (or none yet).
 # s, default 0.5, range (0, 60].
 odom_timeout: 0.5

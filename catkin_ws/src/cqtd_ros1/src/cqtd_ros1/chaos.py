@@ -151,10 +151,33 @@ def kill_case(node: str, tokens: Sequence[str], sig: int = signal.SIGKILL,
     return run
 
 
-def run_kill_monitor(t: Trial):
+def clear_stop(t: Trial, for_s: float = 10.0) -> Tuple[str, Optional[int]]:
+    """Call /team/clear_stop until it succeeds (up to ``for_s``): (its last answer, the team's
+    level 0.2 s after it succeeded, or None)."""
     import rospy
     from std_srvs.srv import Trigger
 
+    answer, level = "not answered", None
+    try:
+        rospy.wait_for_service("/team/clear_stop", 10.0)
+        call = rospy.ServiceProxy("/team/clear_stop", Trigger)
+        deadline = time.time() + for_s
+        while time.time() < deadline:
+            res = call()
+            answer = "%s %r" % (res.success, res.message)
+            if res.success:
+                t_clear = time.time()
+                t.wait(lambda: bool(t.samples("/team/safety", t_clear + 0.2)), 3.0)
+                after = t.samples("/team/safety", t_clear + 0.2)
+                level = after[0][2] if after else None
+                break
+            time.sleep(0.5)
+    except (rospy.ROSException, rospy.ServiceException) as err:
+        answer = "failed: %s" % err
+    return answer, level
+
+
+def run_kill_monitor(t: Trial):
     t.start()
     t.transport()
     node = "/team/payload_monitor"
@@ -169,29 +192,53 @@ def run_kill_monitor(t: Trial):
         t.event("payload_monitor respawned (pid %s)" % new)
     checks.append(Check("respawn", new is not None, "new pid %s" % new if new else "none in 20 s",
                         "respawned"))
-    answer, level = "not tried", None
-    if new is not None:
-        try:
-            rospy.wait_for_service("/team/clear_stop", 10.0)
-            call = rospy.ServiceProxy("/team/clear_stop", Trigger)
-            deadline = time.time() + 10.0
-            while time.time() < deadline:
-                res = call()
-                answer = "%s %r" % (res.success, res.message)
-                if res.success:
-                    t_clear = time.time()
-                    t.wait(lambda: bool(t.samples("/team/safety", t_clear + 0.2)), 3.0)
-                    after = t.samples("/team/safety", t_clear + 0.2)
-                    level = after[0][2] if after else None
-                    break
-                time.sleep(0.5)
-        except (rospy.ROSException, rospy.ServiceException) as err:
-            answer = "failed: %s" % err
+    answer, level = clear_stop(t) if new is not None else ("not tried", None)
     checks.append(Check("clear_stop", level in (0, 1),
                         "clear_stop answered %s; level after: %s" % (answer, level),
                         "succeeds after the respawn, team not STOP after"))
     m["log"] = t.crashes()
     checks.append(crash_check(m))
+    return checks, m
+
+
+def run_stall_pose_ekf(t: Trial, stall_s: float = 3.0):
+    """go1_a's EKF frozen (SIGSTOP) for ``stall_s`` mid-transport, then let go (SIGCONT): the
+    team stops on the stale pose; the EKF comes back at its rate (it does not work through the
+    backlog of the stall); clear_stop then releases the team."""
+    from nav_msgs.msg import Odometry
+
+    robot, node = t.geometry.robot, "/%s/pose_ekf" % t.geometry.robot
+    t.start()
+    t.record("/%s/odometry/filtered" % robot, Odometry, lambda m: (m.header.stamp.to_sec(),))
+    t.transport()
+    pid = t.node_pid(node)          # asked now: a stopped node answers no XML-RPC call
+    t_fault = t.kill(node, signal.SIGSTOP)
+    time.sleep(stall_s)
+    os.kill(pid, signal.SIGCONT)
+    t_cont = t.event("SIGCONT sent to %s (pid %d)" % (node, pid))
+    t_end = t.observe(t_cont, 6.0, 6.0)
+    m = t.measure(t_fault, t_end)
+    w0, w1 = t_cont + 2.0, t_cont + 6.0
+    stamps = [s[1] for s in t.samples("/%s/odometry/filtered" % robot) if w0 <= s[1] < w1]
+    rate = len(stamps) / (w1 - w0)
+    m["recovered_rate_hz"] = rate
+    answer, level = clear_stop(t)
+    stop = m["stop"]
+    checks = [Check("stop", stop is not None and stop["decided_s"] <= t.targets.hung_stop_s,
+                    "STOP decided %s" % (fmt_s(stop["decided_s"]) if stop else "never"),
+                    "<= %.1f s (a hung node is seen by its output's age)"
+                    % t.targets.hung_stop_s),
+              Check("names", stop is not None and names_node(stop["reasons"], [robot, "pose"]),
+                    "reasons: %s" % ("; ".join(stop["reasons"])[:200] if stop else "none"),
+                    "a reason names %s + pose" % robot),
+              zero_check(m), error_check(m), goal_ended_check(m),
+              Check("recovers", rate >= t.targets.recovered_rate_hz,
+                    "%s/odometry/filtered %.1f Hz, 2-6 s after SIGCONT (stamps)" % (robot, rate),
+                    ">= %.0f Hz" % t.targets.recovered_rate_hz),
+              Check("clear_stop", level in (0, 1),
+                    "clear_stop answered %s; level after: %s" % (answer, level),
+                    "succeeds, team not STOP after"),
+              crash_check(m)]
     return checks, m
 
 
@@ -588,8 +635,10 @@ def run_startup(t: Trial):
     checks = [Check("reaches OK", s["ok_after_s"] is not None,
                     "OK %.1f s after launch" % s["ok_after_s"], "team OK"),
               Check("no latched stop", not s["latched_stop"],
-                    "latched: %s (%d distinct unlatched STOP reasons while starting)" % (
-                        s["latched_stop"], len(s["stop_reasons"])), "no STOP latched"),
+                    "latched: %s (%d distinct unlatched STOP reasons while starting)%s" % (
+                        s["latched_stop"], len(s["stop_reasons"]),
+                        "; latched on: " + "; ".join(s["latched_reasons"])[:300]
+                        if s["latched_stop"] else ""), "no STOP latched"),
               crash_check(m)]
     return checks, m
 
@@ -678,6 +727,10 @@ def _cases() -> List[Case]:
              run_kill_trial_logger),
         Case("odom_future_stamp", "side_by_side", "one go1_a/odom/raw stamped now + 10 s",
              "no STOP, no outage (sensors/odom keeps flowing)", run_odom_future_stamp),
+        Case("stall_pose_ekf", "side_by_side", "SIGSTOP go1_a's pose_ekf_node for 3 s "
+             "mid-transport, then SIGCONT", "coupled STOP <= 0.4 s naming its pose; both CHAMP "
+             "inputs zeroed, error <= 0.05 m, goal ended; the EKF back at >= 40 Hz 2 s after; "
+             "clear_stop releases the team", run_stall_pose_ekf),
         Case("startup", "side_by_side", "start-up (launch, no goal)", "no exception in any node "
              "log, no STOP latched, the team reaches OK", run_startup, repeat=True),
     ]

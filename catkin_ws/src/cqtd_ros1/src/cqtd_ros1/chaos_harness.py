@@ -45,6 +45,9 @@ class Targets:
     """Pass criteria (SPEC 6 and 9, and the chaos issue's rows). s, m, m/s."""
 
     stop_s: float = 0.3          # fault -> coupled STOP decided (SPEC 9)
+    hung_stop_s: float = 0.4     # a hung (not dead) node -> STOP: its output's age limit
+                                 # (pose_age_stop_s 0.3) + a monitor period and its own
+    recovered_rate_hz: float = 40.0  # a let-go EKF's output rate 2-6 s after (50 Hz nominal)
     zero_s: float = 0.8          # fault -> both CHAMP inputs below zero_speed for good (SPEC 9)
     zero_speed: float = 0.05     # linear speed that counts as stopped (SPEC 9)
     mount_error: float = 0.05    # true | |m_a - m_b| - D | (SPEC 6 execution limit)
@@ -321,6 +324,7 @@ class Trial:
         log = scan_launch_log(self.log_text())
         self.startup = {"ok_after_s": None if t_ok is None else t_ok - self.t_launch,
                         "latched_stop": any(m[3] for m in before),
+                        "latched_reasons": next((list(m[4]) for m in before if m[3]), []),
                         "stop_reasons": sorted({r for m in before if m[2] == 2 for r in m[4]}),
                         "died": log["died"], "tracebacks": log["tracebacks"]}
         if not ok:

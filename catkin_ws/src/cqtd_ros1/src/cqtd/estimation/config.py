@@ -245,6 +245,12 @@ class PoseEkfNodeConfig(StrictModel):
     base_frame: str = Field(default="", description='"" -> "<ns>/base_footprint"')
     publish_rate: float = Field(default=50.0, gt=0.0, le=1000.0,
                                 description="Hz, odometry/filtered and TF")
+    input_queue: int = Field(
+        default=5, ge=1, le=1000,
+        description="messages kept per input topic while the node is busy; older ones are "
+                    "dropped: after a stall the filter goes on from the newest instead of "
+                    "working through a backlog, each late message replaying the history after "
+                    "it (at 50 Hz, 5 = 0.1 s)")
     odom_timeout: float = Field(
         default=0.5, gt=0.0, le=60.0,
         description="s without accepted odometry before diagnostics report WARN")
