@@ -121,3 +121,16 @@ def test_sigkilled_logger_leaves_no_recorder_and_the_trial_goes_on_in_a_new_spli
 
     page, summary = report_trial(os.path.join(folder, "t.json"))
     assert len(summary["bags"]) == 3 and len(summary["gaps"]) == 2 and os.path.exists(page)
+
+
+def test_a_bad_param_stops_the_logger_at_start_up_naming_it(ros_master, tmp_path):
+    """Its params go through TrialLoggerConfig like every node's: a chunk of 0 KiB is refused
+    at start-up with the key's name, before anything is recorded."""
+    folder = str(tmp_path / "trials")
+    proc = ros_master.start_node("cqtd_ros1", "trial_logger_node", "bad_logger", NS,
+                                 {"log_dir": folder, "trial_id": "t", "chunk_kb": 0})
+    code = proc.wait(timeout=60)
+    with open(os.path.join(ros_master.log_dir, "tlbad_logger.log")) as f:
+        out = f.read()
+    assert code != 0 and "chunk_kb" in out, out[-2000:]
+    assert not os.path.exists(os.path.join(folder, "t.json"))

@@ -68,7 +68,7 @@ def test_a_node_without_a_table_is_named(nodes_md):
     assert any(p.startswith("sim_payload_nod: ") for p in problems)
 
 
-def test_a_literal_get_param_default_is_compared(nodes_md):
+def test_the_trial_loggers_defaults_are_compared(nodes_md):
     text = _replace_once(nodes_md, "| `log_dir` | str | `~/cqtd_trials` |",
                          "| `log_dir` | str | `~/trials` |")
     assert check(text) == ["trial_logger_node: parameter `log_dir`: docs/nodes.md says default "

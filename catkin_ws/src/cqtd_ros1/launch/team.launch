@@ -45,8 +45,8 @@
          clear_params resets it on a fresh launch) -->
     <node if="$(arg record)" pkg="cqtd_ros1" type="trial_logger_node" name="trial_logger"
           output="log" respawn="true" respawn_delay="1" clear_params="true">
-      <param name="log_dir" value="$(arg log_dir)"/>
-      <param name="trial_id" value="$(arg trial_id)"/>
+      <param name="log_dir" type="str" value="$(arg log_dir)"/>
+      <param name="trial_id" type="str" value="$(arg trial_id)"/>
       <param name="calibration_dir" value="$(arg calibration_dir)"/>
     </node>
   </group>

@@ -15,10 +15,8 @@ mapping of models, such as the mux's ``inputs``, per key of its default); the me
 kept as written (a new key starts with the field's ``description``). Ranges are the field's
 bounds only; cross-field rules (a SLOW threshold below its STOP one) are the meaning's to say.
 
-trial_logger_node has no model: its params are the ``rospy.get_param("~key", default)`` calls of
-its script, read with ``ast``; a default that is not a literal is documented as written and not
-compared. A model defined in a node script (it imports ROS; ``script:``) is built here from the
-script's source with only its ROS-free imports, never importing the script.
+A model defined in a node script (it imports ROS; ``script:``) is built here from the script's
+source with only its ROS-free imports, never importing the script.
 This module imports no ROS.
 """
 
@@ -52,8 +50,7 @@ class NodeParams:
     Attributes:
         node: the node's name (its table's marker).
         model: ``module:Class`` of its config model, or ``script:PATH:Class`` for a model defined
-            in a node script (PATH relative to catkin_ws/src), or ``get_param:PATH`` for a node
-            that reads its params one by one.
+            in a node script (PATH relative to catkin_ws/src).
         config: the YAML file its launch files load (relative to catkin_ws/src;
             ``FILE#section`` for one section of it), "" for none. Its values must be the model's
             defaults, so that the table's default is the one the node runs with.
@@ -79,7 +76,7 @@ NODES: Tuple[NodeParams, ...] = (
                "cqtd_ros1/config/teleop.yaml#team_teleop"),
     NodeParams("teleop_keyboard", "cqtd.command.teleop:KeyboardConfig",
                "cqtd_ros1/config/teleop.yaml#teleop_keyboard"),
-    NodeParams("trial_logger_node", "get_param:cqtd_ros1/nodes/trial_logger_node"),
+    NodeParams("trial_logger_node", "cqtd.io.trial_logger:TrialLoggerConfig"),
     NodeParams("champ_bridge_node", "cqtd.command.bridge:BridgeConfig",
                "go1_champ_bridge/config/bridge.yaml"),
     NodeParams("cmd_watchdog_node", "cqtd.command.watchdog:WatchdogConfig",
@@ -127,7 +124,7 @@ def _script_model(path: str, name: str) -> type:
 
 
 def load_model(spec: str) -> type:
-    """The model class a ``NodeParams.model`` names (not for ``get_param:``)."""
+    """The model class a ``NodeParams.model`` names."""
     if spec.startswith("script:"):
         _, path, name = spec.split(":")
         return _script_model(path, name)
@@ -239,31 +236,8 @@ def model_rows(model: type, instance: Optional[BaseModel] = None, prefix: str = 
     return rows
 
 
-def get_param_rows(path: str) -> List[Row]:
-    """The ``rospy.get_param("~key", default)`` calls of a node script, in order (a default that
-    is not a literal: type and default ``None``, kept as the docs write them)."""
-    tree = ast.parse((PACKAGES / path).read_text(), filename=path)
-    rows: Dict[str, Tuple[int, Row]] = {}
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and \
-                node.func.attr == "get_param" and node.args and \
-                isinstance(node.args[0], ast.Constant) and str(node.args[0].value).startswith("~"):
-            key = node.args[0].value[1:]
-            try:
-                value = ast.literal_eval(node.args[1]) if len(node.args) > 1 else None
-                typ: Optional[str] = type_name(type(value)) if not isinstance(value, list) \
-                    else "list[%s]" % type_name(type(value[0]) if value else Any)
-                default: Optional[str] = format_value(value)
-            except ValueError:
-                typ, default = None, None
-            rows.setdefault(key, (node.lineno, Row(key, typ, default, "")))
-    return [row for _, row in sorted(rows.values(), key=lambda item: item[0])]
-
-
 def code_rows(params: NodeParams) -> List[Row]:
     """A node's parameters as its code defines them."""
-    if params.model.startswith("get_param:"):
-        return get_param_rows(params.model.split(":", 1)[1])
     return model_rows(load_model(params.model))
 
 

@@ -30,6 +30,8 @@ import sys
 import time
 from typing import Dict, List, Optional, Sequence
 
+from cqtd.io.trial_logger import DEFAULT_CHUNK_KB
+
 #: s, how long the recorder gets to close its bag after SIGINT before it is killed.
 RECORDER_STOP_TIMEOUT_S = 10.0
 _PR_SET_PDEATHSIG = 1
@@ -140,8 +142,6 @@ def begin_split(meta: dict, log_dir: str, cause: str, now_s: float) -> dict:
 
 
 # ----------------------------------------------------------------- the recorder
-#: KiB, the recorder's chunk: what a recorder killed outright (not its logger) may lose.
-DEFAULT_CHUNK_KB = 256
 
 
 def record_command(bag: str, topics: Sequence[str], chunk_kb: int = DEFAULT_CHUNK_KB
