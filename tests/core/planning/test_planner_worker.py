@@ -17,6 +17,7 @@ import pytest
 from cqtd.checking.checker import check_plan
 from cqtd.planning.base import Planner
 from cqtd.planning.registry import UnknownPlannerError
+from cqtd.planning import worker as worker_module
 from cqtd.planning.worker import PlannerWorkerError, ProcessPlanner, describe_exit
 from cqtd.terrain.elevation_map import ElevationMap
 
@@ -249,6 +250,25 @@ def test_a_worker_that_does_not_start_in_time(geom):
 
 
 # ------------------------------------------------------------------ lifetime
+def test_a_start_asked_to_stop_is_abandoned_at_once_and_its_worker_killed(geom):
+    """A node shut down while its worker starts (rospy.is_shutdown() turns true): the
+    constructor gives up within a poll or two, not at the start timeout, and kills the worker."""
+    asked = time.monotonic() + 0.5
+    others = set(worker_module._LIVE)     # the other tests' workers
+    workers = []
+
+    def stop():
+        workers.extend(w for w in list(worker_module._LIVE)
+                       if w not in others and w not in workers)
+        return time.monotonic() >= asked
+    with pytest.raises(PlannerWorkerError, match="abandoned"):
+        ProcessPlanner("scripted", geom, factory=Scripted(delay_s=60.0), start_timeout_s=60.0,
+                       stop=stop)
+    took = time.monotonic() - asked
+    assert took < 30.0, took     # well before its 60 s start timeout
+    assert workers and all(not w.process.is_alive() for w in workers)
+
+
 def test_close_stops_the_worker(geom):
     with ProcessPlanner("scripted", geom, factory=Scripted()) as planner:
         pid = planner.worker_pid

@@ -53,6 +53,8 @@ from cqtd.planning.base import Planner, PlanResult
 from cqtd.planning.registry import ConfiguredPlanner
 from cqtd.terrain.elevation_map import ElevationMap, MapError
 
+#: s, how often a start-up wait asks its ``stop`` callable (a node shutting down).
+STOP_POLL_S = 0.2
 #: niceness the worker adds to its own (0 = none, 19 = the lowest priority).
 DEFAULT_NICE = 10
 #: s past the time budget the caller waits for an answer before it kills the worker.
@@ -252,12 +254,19 @@ class _Worker:
         self.process.join(CLOSE_WAIT_S)
         return None
 
-    def wait_ready(self, deadline: float) -> Optional[bool]:
+    def wait_ready(self, deadline: float, stop: Optional[Callable[[], bool]] = None
+                   ) -> Optional[bool]:
         """True once ready, False when it failed or died starting (``error`` set), None if
-        still starting at ``deadline``."""
+        still starting at ``deadline`` or once ``stop()`` is true (asked every
+        ``STOP_POLL_S``)."""
         while self.name is None and self.error is None:
-            if not self.wait(deadline):
+            if stop is not None and stop():
                 return None
+            until = deadline if stop is None else min(deadline, time.monotonic() + STOP_POLL_S)
+            if not self.wait(until):
+                if time.monotonic() >= deadline:
+                    return None
+                continue
             msg = self.receive()
             if msg is None:
                 self.error = ("cqtd.planning.worker", "PlannerWorkerError",
@@ -299,6 +308,9 @@ class ProcessPlanner:
         start_timeout_s: s the constructor waits for the worker's planner (default 120).
         factory: a picklable ``factory(geometry) -> Planner`` that replaces
             ``ConfiguredPlanner(name, settings)`` (for tests).
+        stop: asked while the constructor waits (every ``STOP_POLL_S``): once it is true the
+            worker is killed and ``PlannerWorkerError`` raised (a node shutting down mid-start:
+            rospy's SIGINT sets ``rospy.is_shutdown``, which the wait did not see).
 
     Raises (from the constructor, which waits until the worker's planner is built): the
     exception ``make_planner`` raised in the worker, with its message (``UnknownPlannerError``,
@@ -315,7 +327,8 @@ class ProcessPlanner:
                  settings: Optional[Dict[str, Any]] = None, *, nice: int = DEFAULT_NICE,
                  kill_grace_s: float = DEFAULT_KILL_GRACE_S,
                  start_timeout_s: float = DEFAULT_START_TIMEOUT_S,
-                 factory: Optional[Callable[[TeamGeometry], Planner]] = None):
+                 factory: Optional[Callable[[TeamGeometry], Planner]] = None,
+                 stop: Optional[Callable[[], bool]] = None):
         if not (isinstance(nice, int) and 0 <= nice <= 19):
             raise ValueError("nice must be an integer in 0..19, got %r" % (nice,))
         if not (kill_grace_s >= 0.0 and start_timeout_s > 0.0):
@@ -332,10 +345,13 @@ class ProcessPlanner:
         self._seq = 0
         self._aborting = False
         self._worker: Optional[_Worker] = _Worker(self._ctx, self._factory, geometry, nice)
-        ready = self._worker.wait_ready(time.monotonic() + float(start_timeout_s))
+        ready = self._worker.wait_ready(time.monotonic() + float(start_timeout_s), stop)
         if not ready:
             worker, self._worker = self._worker, None
             worker.kill()
+            if ready is None and stop is not None and stop():
+                raise PlannerWorkerError("planner %s: its start was abandoned (asked to stop)"
+                                         % name)
             if ready is None:
                 raise PlannerWorkerError("planner %s: its worker did not start within %g s"
                                          % (name, start_timeout_s))
