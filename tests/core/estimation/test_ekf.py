@@ -509,6 +509,26 @@ def test_differential_odometry_fuses_the_pose_change_as_the_twist():
         is Outcome.EMPTY
 
 
+
+def test_a_future_stamped_pose_does_not_stop_differential_odometry():
+    """One odometry message stamped 10 s ahead (a driver's clock glitch) is refused as FUTURE
+    and must not become the pose the next differences are taken from: the messages after it
+    (stamped before it) still fuse."""
+    cfg = EkfConfig.model_validate({"odom": {"differential": True}})
+    f = PoseFilter(cfg)
+    start, v = (0.0, 0.0, 0.0), (0.3, 0.0, 0.1)
+    for k in range(0, 51):
+        t = k * 0.02
+        f.update_odom(t, (0.0, 0.0, 0.0), ZERO3, now=t, pose=truth(t, v, start))
+    assert f.update_odom(11.0, (0.0, 0.0, 0.0), ZERO3, now=1.0, pose=truth(11.0, v, start)) \
+        is Outcome.FUTURE
+    for k in range(51, 101):
+        t = k * 0.02
+        assert f.update_odom(t, (0.0, 0.0, 0.0), ZERO3, now=t, pose=truth(t, v, start)) \
+            is Outcome.ACCEPTED, t
+    x, _ = f.estimate(2.0)
+    assert x[State.X] == pytest.approx(truth(2.0, v, start)[0], abs=0.02)
+
 def _pose_run(cfg, shift):
     """A robot at 0.2 m/s with poses at 10 Hz; from t = 2 s the pose source reports
     ``shift(k)`` m off in x (k: the pose's number since then)."""

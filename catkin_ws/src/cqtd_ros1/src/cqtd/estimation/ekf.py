@@ -390,6 +390,11 @@ class PoseFilter:
         its [3, 3] covariance (zeros allowed: the floor applies). ``pose``: the odometry's raw
         pose (x m, y m, yaw rad in its odom frame); the first one starts the filter when
         ``initial_pose.source`` is ``odometry``."""
+        if now is not None and stamp > now + self.cfg.future_tolerance:
+            # refused before it touches any state: it must not become the pose the next
+            # differences are taken from, nor confirm the gyro's rest up to its stamp
+            self.stats[Sensor.ODOM].count(Outcome.FUTURE)
+            return Outcome.FUTURE
         start = None
         resumed = None
         if self._base is None and self._resume is not None:
