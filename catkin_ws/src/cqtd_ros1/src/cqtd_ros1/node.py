@@ -38,6 +38,23 @@ Report = Union[None, DiagnosticStatus, Sequence[DiagnosticStatus],
 
 
 # ------------------------------------------------------------------------------ diagnostics
+def loop_timer(period: float, callback: Callable[[rospy.timer.TimerEvent], None],
+               reset: bool = False) -> rospy.Timer:
+    """``rospy.Timer(period, callback)`` for a node's loop: a callback that publishes after
+    rospy has begun to shut down (rospy closes the topics before the timers stop) ends quietly
+    instead of printing "publish() to a closed topic" into the log; any other error, and any
+    error before shutdown, is raised as before."""
+    def run(event: rospy.timer.TimerEvent) -> None:
+        try:
+            callback(event)
+        except rospy.ROSException:
+            # is_shutdown_requested: rospy closes the topics (its client shutdown hooks) before
+            # is_shutdown() turns true
+            if not (rospy.is_shutdown() or rospy.core.is_shutdown_requested()):
+                raise
+    return rospy.Timer(rospy.Duration(period), run, reset=reset)
+
+
 class Diagnostics:
     """Publishes this node's status on /diagnostics every ``period`` s from ``report()``.
 
@@ -60,7 +77,7 @@ class Diagnostics:
             if not (period > 0.0 and math.isfinite(period)):
                 raise ValueError("Diagnostics: period must be a positive number of seconds, "
                                  "got %r" % (period,))
-            self._timer = rospy.Timer(rospy.Duration(period), self._on_timer, reset=reset)
+            self._timer = loop_timer(period, self._on_timer, reset=reset)
 
     def tick(self, name: str) -> None:
         with self._lock:
