@@ -16,12 +16,13 @@ repository root.
 - ``repo_root`` and ``revision`` (``git describe`` of the checkout).
 """
 
+import functools
 import math
 import os
 import subprocess
 import threading
 import time
-from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple, Union
 
 import rosgraph.names
 import rospy
@@ -38,21 +39,26 @@ Report = Union[None, DiagnosticStatus, Sequence[DiagnosticStatus],
 
 
 # ------------------------------------------------------------------------------ diagnostics
-def loop_timer(period: float, callback: Callable[[rospy.timer.TimerEvent], None],
-               reset: bool = False) -> rospy.Timer:
-    """``rospy.Timer(period, callback)`` for a node's loop: a callback that publishes after
-    rospy has begun to shut down (rospy closes the topics before the timers stop) ends quietly
-    instead of printing "publish() to a closed topic" into the log; any other error, and any
-    error before shutdown, is raised as before."""
-    def run(event: rospy.timer.TimerEvent) -> None:
+def quiet_at_shutdown(callback: Callable[..., None]) -> Callable[..., None]:
+    """``callback`` (a timer's or a subscriber's) that ends quietly when it publishes while
+    rospy shuts down: rospy closes the topics (its client shutdown hooks, while
+    ``is_shutdown_requested``) before the timers and subscriber threads stop, and the publish
+    would print "publish() to a closed topic" into the log. Any other error, and any error
+    before shutdown, is raised as before."""
+    @functools.wraps(callback)
+    def run(*args: Any) -> None:
         try:
-            callback(event)
+            callback(*args)
         except rospy.ROSException:
-            # is_shutdown_requested: rospy closes the topics (its client shutdown hooks) before
-            # is_shutdown() turns true
             if not (rospy.is_shutdown() or rospy.core.is_shutdown_requested()):
                 raise
-    return rospy.Timer(rospy.Duration(period), run, reset=reset)
+    return run
+
+
+def loop_timer(period: float, callback: Callable[[rospy.timer.TimerEvent], None],
+               reset: bool = False) -> rospy.Timer:
+    """``rospy.Timer(period, callback)`` for a node's loop, the callback ``quiet_at_shutdown``."""
+    return rospy.Timer(rospy.Duration(period), quiet_at_shutdown(callback), reset=reset)
 
 
 class Diagnostics:
