@@ -91,7 +91,9 @@ def _check_clock_jump(d, st):
 
 
 def _check_late(d, st):
-    assert int(d["imu replayed"]) > 500 and int(d["odom replayed"]) > 50
+    # the late IMU is inserted at its stamps and replayed; the swapped odometry messages
+    # (20 ms apart) mostly arrive in one publish cycle, which applies them in stamp order
+    assert int(d["imu replayed"]) > 500 and int(d["odom late"]) == 0
     # Only IMU messages stamped before the filter's start (the first odometry) may be late.
     assert int(d["imu late"]) <= 10 and d["odom late"] == "0"
 
@@ -132,8 +134,8 @@ CASES = {
         BagCase("delayed_out_of_order", QUIET_ODOM, commands=CURVE,
                 faults={"imu_delay": 0.15, "odom_swap_every": 10}),
         "every IMU message 0.15 s late; every 10th odometry message after the next",
-        "inserted at their stamps and replayed (none dropped as late); final <= 1 %, 3 deg",
-        _check_late),
+        "the IMU inserted at its stamps and replayed, the swapped odometry applied in stamp "
+        "order (none dropped as late); final <= 1 %, 3 deg", _check_late),
     "clock_jump": Case(
         BagCase("clock_jump", QUIET_ODOM, commands=CURVE),
         "the bag played twice: the clock jumps back 17 s",

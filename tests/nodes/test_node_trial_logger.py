@@ -80,8 +80,10 @@ def test_sigkilled_logger_leaves_no_recorder_and_the_trial_goes_on_in_a_new_spli
         time.sleep(1.0)
         second_bag = os.path.join(folder, "t.split2.bag")
         logger = ros_master.start_node("cqtd_ros1", "trial_logger_node", NAME, NS, params)
+        # > 5000 bytes: past the bag's 4096-byte header, chunks of messages written (a
+        # recorder killed before its first chunk leaves a bag with none)
         wait_for(lambda: os.path.exists(second_bag + ".active")
-                 and os.path.getsize(second_bag + ".active") > 4000, 30.0, "split 2 recording")
+                 and os.path.getsize(second_bag + ".active") > 5000, 30.0, "split 2 recording")
         m = meta(folder)
         assert [s["index"] for s in m["splits"]] == [1, 2]
         first = m["splits"][0]
