@@ -246,11 +246,14 @@ def test_non_finite_input_is_dropped_and_the_node_keeps_publishing(robot):
     inf_cov.pose.covariance = [math.inf] * 36
     bad_odom = streamer.odom_msg(now, (math.nan, 0.0, math.inf))
     bad_imu = streamer.imu_msg(now, math.nan)
+    # spaced: the node keeps input_queue (5) messages per topic while busy, and the streamer's
+    # own poses share that queue; a burst on a loaded machine would be cut, not counted
     for _ in range(3):
         streamer.pose_pub.publish(bad_pose)
         streamer.pose_pub.publish(inf_cov)
         streamer.odom_pub.publish(bad_odom)
         streamer.imu_pub.publish(bad_imu)
+        time.sleep(0.1)
     d = _wait_diag(diag, ns, lambda d: int(d["pose invalid"]) >= 6 and int(d["odom invalid"]) >= 3
                    and int(d["imu invalid"]) >= 3, "the non-finite messages counted as invalid")
     assert proc.poll() is None, "the node died"
