@@ -1,0 +1,253 @@
+"""The simulated graph's CPU load and message latency, measured: ``python -m cqtd_ros1.graph_load``.
+
+Launches ``sim.launch`` the way the chaos suite does (``chaos_harness.Trial``: its flat task,
+the team in line or side by side, the trial recorder on), then samples every process of the
+graph from ``/proc`` (user + system time) while the team stands after start-up, and again while
+it carries the payload towards the goal; beside that it measures how old sensor messages are
+when a subscriber gets them (receive time minus the header stamp), one hop from the mock
+(``odom/raw``) and two (``sensors/odom``, relayed by the bridge). Writes a Markdown table and
+its JSON (``--out``). On a 2-core machine the whole graph runs at the edge of the CPU: this is
+the measurement to repeat when the graph's load changes (docs/nodes.md names each node).
+
+The measuring process itself (its recorders) is reported on its own line, not in the graph's
+total.
+"""
+
+import argparse
+import datetime
+import json
+import os
+import sys
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+TICK_HZ = os.sysconf("SC_CLK_TCK")
+
+
+# ------------------------------------------------------------------ /proc
+def proc_ticks(pid: int) -> Optional[int]:
+    """User + system clock ticks of ``pid`` (None: gone)."""
+    try:
+        with open("/proc/%d/stat" % pid) as f:
+            stat = f.read()
+    except OSError:
+        return None
+    fields = stat[stat.rindex(")") + 2:].split()
+    return int(fields[11]) + int(fields[12])
+
+
+def proc_parent(pid: int) -> Optional[int]:
+    try:
+        with open("/proc/%d/stat" % pid) as f:
+            stat = f.read()
+    except OSError:
+        return None
+    return int(stat[stat.rindex(")") + 2:].split()[1])
+
+
+def descendants(roots: Sequence[int]) -> List[int]:
+    """Every live process under ``roots`` (the roots included)."""
+    parent = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            ppid = proc_parent(int(entry))
+            if ppid is not None:
+                parent[int(entry)] = ppid
+    out, todo = [], [r for r in roots if r in parent]
+    while todo:
+        pid = todo.pop()
+        out.append(pid)
+        todo.extend(p for p, pp in parent.items() if pp == pid)
+    return sorted(out)
+
+
+def process_name(cmdline: Sequence[str], environ: Dict[str, str],
+                 parent_name: str = "") -> str:
+    """A readable name: ``<ns>/<node>`` from roslaunch's ``__name:=`` and ``ROS_NAMESPACE``;
+    the rosbag recorder, the master, roslaunch; a node's child process as ``<node> (child)``."""
+    args = list(cmdline)
+    name = next((a.split(":=", 1)[1] for a in args if a.startswith("__name:=")), None)
+    if name:
+        ns = environ.get("ROS_NAMESPACE", "").strip("/")
+        return "/" + "/".join(p for p in (ns, name) if p)
+    joined = " ".join(args)
+    for token, label in (("rosbag/record", "rosbag record"), ("rosmaster", "rosmaster"),
+                         ("roslaunch", "roslaunch"), ("roscore", "roscore"),
+                         ("rosout", "rosout")):
+        if token in joined:
+            return label
+    if parent_name:
+        return parent_name + " (child)"
+    return os.path.basename(args[0]) if args else "?"
+
+
+def _read_proc(pid: int) -> Tuple[List[str], Dict[str, str]]:
+    try:
+        with open("/proc/%d/cmdline" % pid, "rb") as f:
+            cmd = [a.decode(errors="replace") for a in f.read().split(b"\0") if a]
+        with open("/proc/%d/environ" % pid, "rb") as f:
+            env = dict(kv.decode(errors="replace").split("=", 1)
+                       for kv in f.read().split(b"\0") if b"=" in kv)
+    except OSError:
+        return [], {}
+    return cmd, env
+
+
+def name_processes(pids: Sequence[int]) -> Dict[int, str]:
+    names = {}   # type: Dict[int, str]
+    for pid in sorted(pids):     # parents (lower pids, usually) first; fixed up below
+        cmd, env = _read_proc(pid)
+        names[pid] = process_name(cmd, env)
+    for pid in pids:             # a child without a name of its own: its parent's
+        cmd, env = _read_proc(pid)
+        if not any(a.startswith("__name:=") for a in cmd):
+            ppid = proc_parent(pid)
+            if ppid in names and names[ppid].startswith("/"):
+                names[pid] = process_name(cmd, env, names[ppid])
+    return names
+
+
+def cpu_shares(before: Dict[int, int], after: Dict[int, int], seconds: float) -> Dict[int, float]:
+    """Per pid, % of one core over ``seconds`` (pids in both samples)."""
+    return {pid: 100.0 * (after[pid] - before[pid]) / TICK_HZ / seconds
+            for pid in after if pid in before}
+
+
+def sample_cpu(roots: Sequence[int], seconds: float) -> Dict[str, float]:
+    """% of one core per process name (summed over same-named processes) over ``seconds``."""
+    pids = descendants(roots)
+    names = name_processes(pids)
+    t0 = time.monotonic()
+    before = {p: t for p in pids for t in [proc_ticks(p)] if t is not None}
+    time.sleep(seconds)
+    after = {p: t for p in pids for t in [proc_ticks(p)] if t is not None}
+    shares = cpu_shares(before, after, time.monotonic() - t0)
+    out = {}   # type: Dict[str, float]
+    for pid, share in shares.items():
+        out[names[pid]] = out.get(names[pid], 0.0) + share
+    return out
+
+
+# ------------------------------------------------------------------ latency
+class Ages:
+    """Receive time minus header stamp of every message on a few Odometry topics."""
+
+    def __init__(self, topics: Sequence[str]) -> None:
+        import rospy
+        from nav_msgs.msg import Odometry
+
+        self.ages = {t: [] for t in topics}   # type: Dict[str, List[float]]
+        self.on = False
+        self.subs = [rospy.Subscriber(t, Odometry, self._cb, t, queue_size=100,
+                                      tcp_nodelay=True) for t in topics]
+
+    def _cb(self, msg, topic: str) -> None:
+        import rospy
+        if self.on:
+            self.ages[topic].append(rospy.get_time() - msg.header.stamp.to_sec())
+
+    def take(self) -> Dict[str, Dict[str, float]]:
+        out = {}
+        for t, v in self.ages.items():
+            a = np.array(v) * 1000.0
+            out[t] = ({"n": int(a.size), "median_ms": float(np.median(a)),
+                       "p90_ms": float(np.percentile(a, 90)), "p99_ms": float(np.percentile(a, 99)),
+                       "max_ms": float(a.max())} if a.size else {"n": 0})
+            v.clear()
+        return out
+
+
+# ------------------------------------------------------------------ the run
+def measure(workdir: str, geometry: str, seconds: float) -> Dict[str, object]:
+    from cqtd_ros1.chaos_harness import GEOMETRIES, Trial
+
+    trial = Trial(workdir, GEOMETRIES[geometry], "astar")
+    phases = {}   # type: Dict[str, object]
+    try:
+        trial.start()
+        roots = [trial.procs["roslaunch"].pid, trial.procs["roscore"].pid]
+        topics = ["/%s/%s" % (r, t) for r in ("go1_a", "go1_b")
+                  for t in ("odom/raw", "sensors/odom")]
+        ages = Ages(topics)
+        time.sleep(2.0)
+        for phase in ("standing", "moving"):
+            if phase == "moving":
+                trial.transport()
+            ages.on = True
+            me = proc_ticks(os.getpid())
+            t0 = time.monotonic()
+            cpu = sample_cpu(roots, seconds)
+            mine = 100.0 * ((proc_ticks(os.getpid()) or 0) - (me or 0)) / TICK_HZ / (
+                time.monotonic() - t0)
+            ages.on = False
+            phases[phase] = {"cpu": cpu, "total": sum(cpu.values()), "measuring_process": mine,
+                             "ages": ages.take(), "goal_ended_early": trial.goal_ended()}
+    finally:
+        shutdown = trial.teardown()
+    return {"startup": trial.startup, "phases": phases, "shutdown": shutdown}
+
+
+def report(meta: Dict[str, object], res: Dict[str, object]) -> str:
+    lines = ["# Graph load: CPU and message age in the simulated graph", "",
+             "`%s` (%s, %s; the team %s). Machine: %s. Each phase %.0f s. CPU is %% of one "
+             "core (user + system time from /proc); a node's child processes (the planner's "
+             "worker) are shown apart." % (meta["command"], meta["date"], meta["revision"],
+                                           meta["geometry"], meta["machine"], meta["seconds"]),
+             ""]
+    phases = res["phases"]   # type: ignore[assignment]
+    names = sorted({n for p in phases.values() for n in p["cpu"]},
+                   key=lambda n: -max(p["cpu"].get(n, 0.0) for p in phases.values()))
+    lines += ["| process | " + " | ".join(phases) + " |",
+              "|---|" + "---|" * len(phases)]
+    for n in names:
+        lines.append("| %s | %s |" % (n, " | ".join("%.1f" % p["cpu"].get(n, 0.0)
+                                                    for p in phases.values())))
+    lines.append("| **graph total** | %s |" % " | ".join("**%.0f**" % p["total"]
+                                                        for p in phases.values()))
+    lines.append("| (this measuring process, not in the total) | %s |" % " | ".join(
+        "%.1f" % p["measuring_process"] for p in phases.values()))
+    lines += ["", "Message age at a subscriber (receive time - header stamp), ms:", "",
+              "| phase | topic | n | median | p90 | p99 | max |", "|---|---|---|---|---|---|---|"]
+    for ph, p in phases.items():
+        for t, a in p["ages"].items():
+            if a.get("n"):
+                lines.append("| %s | %s | %d | %.1f | %.1f | %.1f | %.1f |" % (
+                    ph, t, a["n"], a["median_ms"], a["p90_ms"], a["p99_ms"], a["max_ms"]))
+    ended = [ph for ph, p in phases.items() if p["goal_ended_early"]]
+    if ended:
+        lines += ["", "The goal ended before the end of: %s (the rest of it stood)."
+                  % ", ".join(ended)]
+    st = res["startup"]   # type: ignore[assignment]
+    lines += ["", "Start-up to the team's first OK: %s s." % (
+        "%.1f" % st["ok_after_s"] if st.get("ok_after_s") is not None else "never")]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    from cqtd_ros1.chaos_harness import GEOMETRIES, machine, revision
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="results/graph_load.md", help="Markdown (JSON beside it)")
+    ap.add_argument("--workdir", default="out/graph_load", help="logs and the trial bag")
+    ap.add_argument("--geometry", default="in_line", choices=sorted(GEOMETRIES))
+    ap.add_argument("--seconds", type=float, default=15.0, help="s sampled per phase")
+    args = ap.parse_args(argv)
+    meta = {"command": " ".join(["python -m cqtd_ros1.graph_load"] + list(
+                sys.argv[1:] if argv is None else argv)),
+            "date": datetime.datetime.utcnow().strftime("%Y-%m-%d %H:%M UTC"),
+            "revision": revision(), "machine": machine(), "seconds": args.seconds,
+            "geometry": args.geometry}
+    res = measure(args.workdir, args.geometry, args.seconds)
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, "w") as f:
+        f.write(report(meta, res))
+    with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
+        json.dump({"meta": meta, **res}, f, indent=1, default=str)
+    print(open(args.out).read())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
