@@ -52,7 +52,8 @@ def test_a_busy_child_is_found_named_after_its_parent_and_measured():
 
 def test_the_report_lists_every_process_and_phase_with_the_total():
     meta = {"command": "python -m cqtd_ros1.graph_load", "date": "d", "revision": "r",
-            "machine": "m", "seconds": 15.0, "geometry": "in_line"}
+            "machine": "m", "seconds": 15.0, "geometry": "in_line",
+            "load_before": [0.5, 0.4, 0.3], "reference_ms": 210.0}
     ages = {"/go1_a/odom/raw": {"n": 3, "median_ms": 1.0, "p90_ms": 2.0, "p99_ms": 3.0,
                                 "max_ms": 4.0}, "/go1_b/odom/raw": {"n": 0}}
     res = {"startup": {"ok_after_s": 12.5},
@@ -67,4 +68,5 @@ def test_the_report_lists_every_process_and_phase_with_the_total():
     assert "| rosbag record | 15.0 | 0.0 |" in text
     assert "**32**" in text and "**16**" in text
     assert "| standing | /go1_a/odom/raw | 3 |" in text and "/go1_b/odom/raw" not in text
+    assert "load average 0.5, reference loop 210 ms" in text
     assert "ended before the end of: moving" in text and "12.5 s" in text

@@ -130,6 +130,19 @@ def sample_cpu(roots: Sequence[int], seconds: float) -> Dict[str, float]:
     return out
 
 
+def reference_ms(runs: int = 5) -> float:
+    """ms of a fixed pure-Python loop (the fastest of ``runs``): this machine's speed at the
+    time, to compare runs by (the same graph measured 118-145 % of a core on this VM an hour
+    apart, with the reference 200-215 ms)."""
+    best = float("inf")
+    for _ in range(runs):
+        t, s = time.perf_counter(), 0
+        for i in range(2000000):
+            s += i * i
+        best = min(best, time.perf_counter() - t)
+    return 1000.0 * best
+
+
 # ------------------------------------------------------------------ latency
 class Ages:
     """Receive time minus header stamp of every message on a few Odometry topics."""
@@ -191,10 +204,12 @@ def measure(workdir: str, geometry: str, seconds: float) -> Dict[str, object]:
 
 def report(meta: Dict[str, object], res: Dict[str, object]) -> str:
     lines = ["# Graph load: CPU and message age in the simulated graph", "",
-             "`%s` (%s, %s; the team %s). Machine: %s. Each phase %.0f s. CPU is %% of one "
-             "core (user + system time from /proc); a node's child processes (the planner's "
-             "worker) are shown apart." % (meta["command"], meta["date"], meta["revision"],
-                                           meta["geometry"], meta["machine"], meta["seconds"]),
+             "`%s` (%s, %s; the team %s). Machine: %s; before the launch: load average %.1f, "
+             "reference loop %.0f ms (`graph_load.reference_ms`: compare runs by it). Each "
+             "phase %.0f s. CPU is %% of one core (user + system time from /proc); a node's "
+             "child processes (the planner's worker) are shown apart."
+             % (meta["command"], meta["date"], meta["revision"], meta["geometry"],
+                meta["machine"], meta["load_before"][0], meta["reference_ms"], meta["seconds"]),
              ""]
     phases = res["phases"]   # type: ignore[assignment]
     names = sorted({n for p in phases.values() for n in p["cpu"]},
@@ -238,7 +253,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                 sys.argv[1:] if argv is None else argv)),
             "date": datetime.datetime.utcnow().strftime("%Y-%m-%d %H:%M UTC"),
             "revision": revision(), "machine": machine(), "seconds": args.seconds,
-            "geometry": args.geometry}
+            "geometry": args.geometry, "load_before": list(os.getloadavg()),
+            "reference_ms": reference_ms()}
     res = measure(args.workdir, args.geometry, args.seconds)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as f:
