@@ -47,6 +47,16 @@ def test_compact_reads_back_as_the_full_format(pair, n_fams):
     assert len(load_shards(pair[("full", n_fams)], "all")["map_seed"]) >= 4
 
 
+def test_reading_a_compact_dataset_in_two_processes_gives_the_same_arrays(pair):
+    d = pair[("compact", 2)]
+    for split in ("train", "all"):
+        one, two = load_shards(d, split, workers=1), load_shards(d, split, workers=2)
+        assert set(one) == set(two)
+        for k in one:
+            np.testing.assert_array_equal(one[k], two[k], err_msg=k)
+    assert len(one["map_seed"]) >= 4
+
+
 def test_family_datasets_label_each_map_with_its_family(pair):
     data = load_shards(pair[("full", 2)], "all")
     for seed, label in zip(data["map_seed"], data["scenario"]):

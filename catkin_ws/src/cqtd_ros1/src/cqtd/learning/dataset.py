@@ -353,6 +353,12 @@ class _ProcessPool:
             return map(fn, jobs)
         return self._pool.imap_unordered(fn, jobs, chunksize=chunksize)
 
+    def imap(self, fn, jobs) -> Iterator[Any]:
+        """Results in the jobs' order."""
+        if self._pool is None:
+            return map(fn, jobs)
+        return self._pool.imap(fn, jobs)
+
     def __enter__(self) -> "_ProcessPool":
         return self
 
@@ -676,34 +682,47 @@ def _expand(cfg: DatasetConfig, path: str, data: Dict[str, np.ndarray], keep: np
 
 
 # ---------------------------------------------------------------------------- the reader
-def load_shards(out_dir: str, split: str = "train") -> Dict[str, np.ndarray]:
+def load_shards(out_dir: str, split: str = "train",
+                workers: Optional[int] = None) -> Dict[str, np.ndarray]:
     """The samples of ``split`` ("train", "validation" or "all") of the folder's completed
     shards, stacked (keys as in the module docstring), in shard then seed order. A compact
-    dataset's maps are regenerated (seconds per thousand maps) and its samples expanded to
-    the same keys."""
+    dataset's maps are regenerated (~0.13 s a map on one core here: 45 min for the 21,000 maps
+    of the families dataset) and its samples expanded to the same keys, the shards spread over
+    ``workers`` spawned processes (None: one per core; 1: this process). The arrays do not
+    depend on the worker count."""
     if split not in ("train", "validation", "all"):
         raise ValueError("split must be 'train', 'validation' or 'all', got %r" % split)
     manifest = read_manifest(out_dir)
     if manifest is None:
         raise DatasetError("%s: no %s (not a dataset folder)" % (out_dir, MANIFEST_NAME))
-    cfg = DatasetConfig.model_validate_json(json.dumps(manifest["config"]))
-    parts = []
-    for entry in manifest["shards"]:
-        path = os.path.join(out_dir, entry["file"])
+    cfg_json = json.dumps(manifest["config"])
+    cfg = DatasetConfig.model_validate_json(cfg_json)
+    paths = [os.path.join(out_dir, entry["file"]) for entry in manifest["shards"]]
+    for path in paths:
         if not os.path.isfile(path):
             raise DatasetError("%s: shard listed in the manifest is missing" % path)
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-        keep = np.array([split == "all" or cfg.split_of(int(s)) == split
-                         for s in arrays["map_seed"]], dtype=bool).reshape(-1)
-        if cfg.format == "compact":
-            arrays = _expand(cfg, path, arrays, keep)
-        else:
-            arrays = {k: v[keep] for k, v in arrays.items()}
-        parts.append(arrays)
+    jobs = [(path, cfg_json, split) for path in paths]
+    n = min(len(jobs), max(1, int(workers or os.cpu_count() or 1)))
+    if cfg.format != "compact":
+        n = 1                       # nothing to compute: reading is all
+    with _ProcessPool(n) as pool:
+        parts = list(pool.imap(_read_shard, jobs))
     if not parts:
         return _empty_samples(cfg)
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _read_shard(job: Tuple[str, str, str]) -> Dict[str, np.ndarray]:
+    """Pool entry point: (shard path, config JSON, split) -> that shard's samples of the split."""
+    path, cfg_json, split = job
+    cfg = DatasetConfig.model_validate_json(cfg_json)
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    keep = np.array([split == "all" or cfg.split_of(int(s)) == split
+                     for s in arrays["map_seed"]], dtype=bool).reshape(-1)
+    if cfg.format == "compact":
+        return _expand(cfg, path, arrays, keep)
+    return {k: v[keep] for k, v in arrays.items()}
 
 
 def describe_throughput(manifest: Dict[str, Any]) -> str:
