@@ -130,6 +130,26 @@ def test_resume_continues_the_step_count_and_matches_one_run(tmp_path):
     assert fresh.start_step == 0 and len(fresh.losses) == 5
 
 
+def test_a_time_limit_stops_with_a_saved_run_that_resumes_to_the_same_model(tmp_path):
+    data = straight_lines(64)
+    short = dict(batch_size=8, checkpoint_every=1000, val_every=1000)
+    cut = train(config(steps=30, **short), data, None, str(tmp_path / "a"), progress=False,
+                time_limit_s=0.0)                  # out of time after the first step
+    assert cut.step == 1 and len(cut.losses) == 1
+    assert (tmp_path / "a" / "model" / "model.pt").is_file()
+    log = (tmp_path / "a" / "train_log.jsonl").read_text()
+    assert '"stopped": "time limit 0 s"' in log
+    resumed = train(config(steps=30, **short), data, None, str(tmp_path / "a"), progress=False)
+    assert resumed.start_step == 1 and resumed.step == 30
+    straight = train(config(steps=30, **short), data, None, str(tmp_path / "b"), progress=False,
+                     time_limit_s=3600.0)         # never reached: the whole run
+    assert straight.step == 30
+    assert np.allclose(resumed.losses, straight.losses, rtol=1e-4)
+    a = torch.load(str(tmp_path / "a" / "model" / "model.pt"), weights_only=True)
+    b = torch.load(str(tmp_path / "b" / "model" / "model.pt"), weights_only=True)
+    assert all(torch.allclose(a[k], b[k], atol=1e-5) for k in a)
+
+
 def test_resume_refuses_another_architecture(tmp_path):
     data = straight_lines(32)
     train(config(steps=2, batch_size=8), data, None, str(tmp_path), progress=False)
