@@ -1,26 +1,14 @@
-"""cqtd_ros1.graph_load's parts that need no graph: naming a launch's processes from their
-command lines, the CPU arithmetic, the process tree, the report. The whole measurement is
-`python -m cqtd_ros1.graph_load` (results/graph_load.md), not a test: it measures this machine."""
+"""cqtd_ros1.graph_load's parts that need no graph: the CPU arithmetic and sampling, the
+report (the processes are read by cqtd_ros1.procfs, tested in test_procfs.py). The whole
+measurement is `python -m cqtd_ros1.graph_load` (results/graph_load.md), not a test: it
+measures this machine."""
 
 import os
 import subprocess
 import sys
 import time
 
-from cqtd_ros1.graph_load import (TICK_HZ, cpu_shares, descendants, name_processes,
-                                  process_name, proc_ticks, report, sample_cpu)
-
-
-def test_names_come_from_roslaunchs_arguments_and_namespace():
-    node = ["/usr/bin/python3", "/ws/devel/lib/cqtd_ros1/pose_ekf_node", "__name:=pose_ekf",
-            "__log:=/tmp/x.log"]
-    assert process_name(node, {"ROS_NAMESPACE": "/go1_a"}) == "/go1_a/pose_ekf"
-    assert process_name(node, {}) == "/pose_ekf"
-    assert process_name(["/usr/lib/rosbag/record", "--lz4", "-O", "t.bag"], {}) == "rosbag record"
-    assert process_name(["/usr/bin/python3", "/usr/bin/rosmaster", "--core"], {}) == "rosmaster"
-    worker = ["/venv/bin/python3", "-B", "-c", "from multiprocessing.spawn import spawn_main"]
-    assert process_name(worker, {}, "/team/team_planner") == "/team/team_planner (child)"
-    assert process_name(worker, {}) == "python3"
+from cqtd_ros1.graph_load import TICK_HZ, cpu_shares, report, sample_cpu
 
 
 def test_cpu_shares_are_percent_of_one_core_for_pids_seen_twice():
@@ -30,24 +18,18 @@ def test_cpu_shares_are_percent_of_one_core_for_pids_seen_twice():
     assert shares == {1: 50.0, 2: 100.0 * (TICK_HZ // 2) / TICK_HZ / 2.0}
 
 
-def test_a_busy_child_is_found_named_after_its_parent_and_measured():
+def test_a_busy_child_is_sampled_under_its_name():
     child = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
-        me = os.getpid()
-        tree = descendants([me])
-        assert me in tree and child.pid in tree
-        assert proc_ticks(child.pid) is not None
-        names = name_processes([child.pid])
-        assert names[child.pid] == os.path.basename(sys.executable)
         t0 = time.monotonic()
         cpu = sample_cpu([child.pid], 1.0)
         assert time.monotonic() - t0 >= 1.0
+        assert list(cpu) == [os.path.basename(sys.executable)]
         # a spinning process on an otherwise shared machine: well above zero, at most a core
         assert 20.0 < sum(cpu.values()) <= 101.0, cpu
     finally:
         child.kill()
         child.wait()
-    assert proc_ticks(child.pid) is None
 
 
 def test_the_report_lists_every_process_and_phase_with_the_total():

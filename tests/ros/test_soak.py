@@ -1,34 +1,10 @@
-"""The soak's measurement pieces (cqtd_ros1.soak): processes found by ancestry and named as
-nodes, their memory, leftovers; the report from a mission's row. (The soak itself launches
-whole graphs: `make soak`, results/soak.md.)"""
+"""The soak's report from its missions' rows (cqtd_ros1.soak; its processes are read by
+cqtd_ros1.procfs, tested in test_procfs.py). (The soak itself launches whole graphs:
+`make soak`, results/soak.md.)"""
 
 import os
-import subprocess
-import sys
-import time
 
-from cqtd_ros1.soak import alive, descendants, process_name, rss_mb, write_report
-
-
-def test_descendants_are_found_and_named_like_nodes():
-    code = ("import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', "
-            "'import time; time.sleep(30)', '__name:=tracker']); time.sleep(30)")
-    env = dict(os.environ, ROS_NAMESPACE="/go1_b")
-    parent = subprocess.Popen([sys.executable, "-c", code], env=env)
-    try:
-        deadline = time.time() + 10
-        kids = []
-        while time.time() < deadline and not kids:
-            kids = descendants(parent.pid)
-            time.sleep(0.1)
-        assert len(kids) == 1 and process_name(kids[0]) == "/go1_b/tracker"
-        assert rss_mb(kids[0]) > 1.0 and alive(kids[0])
-    finally:
-        for pid in descendants(parent.pid) + [parent.pid]:
-            os.kill(pid, 9)
-        parent.wait()
-    time.sleep(0.2)
-    assert not alive(kids[0])
+from cqtd_ros1.soak import write_report
 
 
 def test_the_report_names_failures_and_leftovers(tmp_path):

@@ -19,96 +19,14 @@ import json
 import os
 import sys
 import time
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-TICK_HZ = os.sysconf("SC_CLK_TCK")
+from cqtd_ros1.procfs import TICK_HZ, cpu_ticks, descendants, process_names
 
 
-# ------------------------------------------------------------------ /proc
-def proc_ticks(pid: int) -> Optional[int]:
-    """User + system clock ticks of ``pid`` (None: gone)."""
-    try:
-        with open("/proc/%d/stat" % pid) as f:
-            stat = f.read()
-    except OSError:
-        return None
-    fields = stat[stat.rindex(")") + 2:].split()
-    return int(fields[11]) + int(fields[12])
-
-
-def proc_parent(pid: int) -> Optional[int]:
-    try:
-        with open("/proc/%d/stat" % pid) as f:
-            stat = f.read()
-    except OSError:
-        return None
-    return int(stat[stat.rindex(")") + 2:].split()[1])
-
-
-def descendants(roots: Sequence[int]) -> List[int]:
-    """Every live process under ``roots`` (the roots included)."""
-    parent = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            ppid = proc_parent(int(entry))
-            if ppid is not None:
-                parent[int(entry)] = ppid
-    out, todo = [], [r for r in roots if r in parent]
-    while todo:
-        pid = todo.pop()
-        out.append(pid)
-        todo.extend(p for p, pp in parent.items() if pp == pid)
-    return sorted(out)
-
-
-def process_name(cmdline: Sequence[str], environ: Dict[str, str],
-                 parent_name: str = "") -> str:
-    """A readable name: ``<ns>/<node>`` from roslaunch's ``__name:=`` and ``ROS_NAMESPACE``;
-    the rosbag recorder, the master, roslaunch; a node's child process as ``<node> (child)``."""
-    args = list(cmdline)
-    name = next((a.split(":=", 1)[1] for a in args if a.startswith("__name:=")), None)
-    if name:
-        ns = environ.get("ROS_NAMESPACE", "").strip("/")
-        return "/" + "/".join(p for p in (ns, name) if p)
-    joined = " ".join(args)
-    for token, label in (("rosbag/record", "rosbag record"), ("rosmaster", "rosmaster"),
-                         ("roslaunch", "roslaunch"), ("roscore", "roscore"),
-                         ("rosout", "rosout")):
-        if token in joined:
-            return label
-    if parent_name:
-        return parent_name + " (child)"
-    return os.path.basename(args[0]) if args else "?"
-
-
-def _read_proc(pid: int) -> Tuple[List[str], Dict[str, str]]:
-    try:
-        with open("/proc/%d/cmdline" % pid, "rb") as f:
-            cmd = [a.decode(errors="replace") for a in f.read().split(b"\0") if a]
-        with open("/proc/%d/environ" % pid, "rb") as f:
-            env = dict(kv.decode(errors="replace").split("=", 1)
-                       for kv in f.read().split(b"\0") if b"=" in kv)
-    except OSError:
-        return [], {}
-    return cmd, env
-
-
-def name_processes(pids: Sequence[int]) -> Dict[int, str]:
-    names = {}   # type: Dict[int, str]
-    for pid in sorted(pids):     # parents (lower pids, usually) first; fixed up below
-        cmd, env = _read_proc(pid)
-        names[pid] = process_name(cmd, env)
-    for pid in pids:             # a child without a name of its own: its parent's
-        cmd, env = _read_proc(pid)
-        if not any(a.startswith("__name:=") for a in cmd):
-            ppid = proc_parent(pid)
-            if ppid in names and names[ppid].startswith("/"):
-                names[pid] = process_name(cmd, env, names[ppid])
-    return names
-
-
+# ------------------------------------------------------------------ CPU
 def cpu_shares(before: Dict[int, int], after: Dict[int, int], seconds: float) -> Dict[int, float]:
     """Per pid, % of one core over ``seconds`` (pids in both samples)."""
     return {pid: 100.0 * (after[pid] - before[pid]) / TICK_HZ / seconds
@@ -117,16 +35,17 @@ def cpu_shares(before: Dict[int, int], after: Dict[int, int], seconds: float) ->
 
 def sample_cpu(roots: Sequence[int], seconds: float) -> Dict[str, float]:
     """% of one core per process name (summed over same-named processes) over ``seconds``."""
-    pids = descendants(roots)
-    names = name_processes(pids)
+    pids = descendants(roots, include_roots=True)
+    names = process_names(pids)
     t0 = time.monotonic()
-    before = {p: t for p in pids for t in [proc_ticks(p)] if t is not None}
+    before = {p: t for p in pids for t in [cpu_ticks(p)] if t is not None}
     time.sleep(seconds)
-    after = {p: t for p in pids for t in [proc_ticks(p)] if t is not None}
+    after = {p: t for p in pids for t in [cpu_ticks(p)] if t is not None}
     shares = cpu_shares(before, after, time.monotonic() - t0)
     out = {}   # type: Dict[str, float]
     for pid, share in shares.items():
-        out[names[pid]] = out.get(names[pid], 0.0) + share
+        name = names.get(pid, str(pid))
+        out[name] = out.get(name, 0.0) + share
     return out
 
 
@@ -189,10 +108,10 @@ def measure(workdir: str, geometry: str, seconds: float) -> Dict[str, object]:
             if phase == "moving":
                 trial.transport()
             ages.on = True
-            me = proc_ticks(os.getpid())
+            me = cpu_ticks(os.getpid())
             t0 = time.monotonic()
             cpu = sample_cpu(roots, seconds)
-            mine = 100.0 * ((proc_ticks(os.getpid()) or 0) - (me or 0)) / TICK_HZ / (
+            mine = 100.0 * ((cpu_ticks(os.getpid()) or 0) - (me or 0)) / TICK_HZ / (
                 time.monotonic() - t0)
             ages.on = False
             phases[phase] = {"cpu": cpu, "total": sum(cpu.values()), "measuring_process": mine,
@@ -207,7 +126,7 @@ def report(meta: Dict[str, object], res: Dict[str, object]) -> str:
              "`%s` (%s, %s; the team %s). Machine: %s; before the launch: load average %.1f, "
              "reference loop %.0f ms (`graph_load.reference_ms`: compare runs by it). Each "
              "phase %.0f s. CPU is %% of one core (user + system time from /proc); a node's "
-             "child processes (the planner's worker) are shown apart."
+             "worker processes (the planner's) are shown apart, as `<node> (worker)`."
              % (meta["command"], meta["date"], meta["revision"], meta["geometry"],
                 meta["machine"], meta["load_before"][0], meta["reference_ms"], meta["seconds"]),
              ""]

@@ -24,88 +24,11 @@ import sys
 import time
 from typing import Dict, List, Optional, Set
 
+from cqtd_ros1.procfs import alive, descendants, process_name, rss_mb
+
 #: The soak's own seed range (training < 900,000; validation 900,000+; Table I 1,000,000+).
 FIRST_SEED = 3000000
 SCENARIOS = ("alley", "straddle", "straddle+alley", "open")
-
-
-# ------------------------------------------------------------------ processes
-def _children_map() -> Dict[int, List[int]]:
-    kids: Dict[int, List[int]] = {}
-    for d in os.listdir("/proc"):
-        if not d.isdigit():
-            continue
-        try:
-            with open("/proc/%s/stat" % d) as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            continue
-        kids.setdefault(ppid, []).append(int(d))
-    return kids
-
-
-def descendants(pid: int) -> List[int]:
-    kids, out, todo = _children_map(), [], [pid]
-    while todo:
-        p = todo.pop()
-        for c in kids.get(p, []):
-            out.append(c)
-            todo.append(c)
-    return out
-
-
-def _parent(pid: int) -> int:
-    try:
-        with open("/proc/%d/stat" % pid) as f:
-            return int(f.read().rsplit(")", 1)[1].split()[1])
-    except (OSError, ValueError, IndexError):
-        return 0
-
-
-def process_name(pid: int) -> str:
-    """A node's full name (``__name:=`` and the ``ROS_NAMESPACE`` roslaunch gives it), a
-    node's helper process as ``<node> (worker)`` / ``(resource tracker)``, else the program."""
-    try:
-        with open("/proc/%d/cmdline" % pid, "rb") as f:
-            words = [w.decode(errors="replace") for w in f.read().split(b"\0") if w]
-        with open("/proc/%d/environ" % pid, "rb") as f:
-            env = dict(kv.decode(errors="replace").split("=", 1)
-                       for kv in f.read().split(b"\0") if b"=" in kv)
-    except OSError:
-        return ""
-    ns = env.get("ROS_NAMESPACE", "").strip("/")
-    name = next((w[len("__name:="):] for w in words if w.startswith("__name:=")), "")
-    if name:
-        return "/" + "/".join(x for x in (ns, name) if x)
-    joined = " ".join(words)
-    for key, label in (("multiprocessing.spawn", "worker"),
-                       ("multiprocessing.resource_tracker", "resource tracker")):
-        if key in joined:
-            return "%s (%s)" % (process_name(_parent(pid)) or "?", label)
-    for w in words:
-        base = os.path.basename(w)
-        if base and not base.startswith("python") and not base.startswith("-"):
-            return base
-    return os.path.basename(words[0]) if words else ""
-
-
-def rss_mb(pid: int) -> Optional[float]:
-    try:
-        with open("/proc/%d/status" % pid) as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except (OSError, ValueError):
-        return None
-    return None
-
-
-def alive(pid: int) -> bool:
-    try:
-        with open("/proc/%d/stat" % pid) as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 # ------------------------------------------------------------------ one mission
@@ -144,7 +67,7 @@ def run_one(k: int, seed: int, scenario: str, workdir: str, planner: str, budget
     peak: Dict[str, float] = {}
     deadline = time.time() + timeout + 120.0
     while proc.poll() is None and time.time() < deadline:
-        for pid in descendants(proc.pid):
+        for pid in descendants([proc.pid]):
             seen.add(pid)
             name = names.get(pid) or process_name(pid)
             names[pid] = name

@@ -31,6 +31,7 @@ import time
 from typing import Dict, List, Optional, Sequence
 
 from cqtd.io.trial_logger import DEFAULT_CHUNK_KB
+from cqtd_ros1 import procfs
 
 #: s, how long the recorder gets to close its bag after SIGINT before it is killed.
 RECORDER_STOP_TIMEOUT_S = 10.0
@@ -251,18 +252,8 @@ def main(argv: Optional[List[str]] = None) -> int:
 def processes_with(arg: str) -> List[int]:
     """The pids whose command line has ``arg`` as one of its words (a trial's recorder and its
     supervisor both name the bag)."""
-    out = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit() or not _alive(int(pid)):
-            continue
-        try:
-            with open("/proc/%s/cmdline" % pid, "rb") as f:
-                words = f.read().decode(errors="replace").split("\0")
-        except OSError:
-            continue
-        if arg in words:
-            out.append(int(pid))
-    return out
+    return [int(pid) for pid in os.listdir("/proc")
+            if pid.isdigit() and procfs.alive(int(pid)) and arg in procfs.cmdline(int(pid))]
 
 
 def wait_gone(pids: Sequence[int], timeout: float) -> List[int]:
@@ -270,18 +261,10 @@ def wait_gone(pids: Sequence[int], timeout: float) -> List[int]:
     deadline = time.time() + timeout
     alive = list(pids)
     while alive and time.time() < deadline:
-        alive = [p for p in alive if _alive(p)]
+        alive = [p for p in alive if procfs.alive(p)]
         if alive:
             time.sleep(0.05)
     return alive
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open("/proc/%d/stat" % pid) as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 if __name__ == "__main__":
