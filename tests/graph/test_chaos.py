@@ -18,10 +18,12 @@ from ros_harness import REPO
 #: One launch each, < ~60 s: a dead bridge in line (CHAMP zeroed by the watchdog), a dead
 #: tracker side by side, the monitor killed and respawned, a future-stamped odometry, an empty
 #: map layer, the trial logger killed (its recorder stops, split 2 and the gap), preflight on
-#: the standing graph (the e-stop exercised) and a clean start-up.
+#: the standing graph (the e-stop exercised), a clean start-up, and the team launched with
+#: another calibration folder (its lower limits at CHAMP's input).
 FAST_SUBSET = ["kill_champ_bridge.in_line", "kill_tracker.side_by_side",
                "kill_payload_monitor.side_by_side", "odom_future_stamp", "map_empty_layer",
-               "kill_trial_logger.side_by_side", "preflight", "stall_pose_ekf", "startup"]
+               "kill_trial_logger.side_by_side", "preflight", "stall_pose_ekf", "startup",
+               "calibration_folder"]
 
 
 # ------------------------------------------------------------------ measurements

@@ -313,6 +313,78 @@ def run_teleop_no_deadman(t: Trial):
     return checks, m
 
 
+#: The calibration_folder case's robots' velocity limits (v_x_max, v_y_max, omega_max): below
+#: the shipped ones (0.50, 0.25, 0.50), so that a folder not passed on shows at CHAMP's input.
+FOLDER_LIMITS = (0.30, 0.15, 0.30)
+FOLDER_REQUEST = 0.60       # m/s, the operator's payload speed along its normal: above both
+
+
+def calibration_folder(workdir: str, limits: Sequence[float] = FOLDER_LIMITS) -> str:
+    """A copy of the shipped calibration/ in ``workdir``, both robots' velocity limits set to
+    ``limits``, loaded back (as every node loads it) to prove it is a valid folder."""
+    import shutil
+
+    import yaml
+
+    from cqtd.calibration import DEFAULT_CALIBRATION_DIR, TeamGeometry
+
+    folder = os.path.join(workdir, "calibration")
+    shutil.rmtree(folder, ignore_errors=True)
+    shutil.copytree(DEFAULT_CALIBRATION_DIR, folder)
+    for r in ROBOTS:
+        path = os.path.join(folder, r + ".yaml")
+        with open(path) as f:
+            cal = yaml.safe_load(f)
+        cal["velocity_limits"] = dict(zip(("v_x_max", "v_y_max", "omega_max"),
+                                          (float(v) for v in limits)))
+        with open(path, "w") as f:
+            yaml.safe_dump(cal, f, sort_keys=False)
+    got = TeamGeometry.load(folder).velocity_limits
+    assert np.allclose(got, [limits, limits]), got
+    return folder
+
+
+def run_calibration_folder(t: Trial):
+    """The team launched with a calibration folder other than the repository's, the operator
+    asks for more than its limits: CHAMP's inputs stay within the folder's limits, and reach
+    them (the shipped limits would let 0.50 m/s through)."""
+    from geometry_msgs.msg import Twist
+    from std_msgs.msg import Bool
+
+    folder = calibration_folder(t.workdir)
+    t.launch_args = ["calibration_dir:=" + folder]
+    t.start()
+    enable = t.publisher("/team/teleop/enable", Bool)
+    cmd = t.publisher("/team/teleop/cmd_vel", Twist)
+    twist = Twist()
+    twist.linear.x = FOLDER_REQUEST        # along the payload's normal: both robots forward
+    t_fault = t.event("teleop: the operator asks %.2f m/s along the payload normal for 4 s, "
+                      "launched with calibration_dir:=%s (limits %s)"
+                      % (FOLDER_REQUEST, folder, FOLDER_LIMITS))
+    while time.time() < t_fault + 4.0:
+        enable.publish(Bool(True))
+        cmd.publish(twist)
+        time.sleep(0.05)
+    t_release = t.event("teleop: operator lets go")
+    t_end = t.observe(t_release, 2.0, 2.0)
+    m = t.measure(t_fault, t_end)
+    peaks = [np.max(np.abs([c[2:5] for c in t.samples("/%s/cmd_vel" % r, t_fault, t_release)]
+                           or [[0.0] * 3]), axis=0) for r in ROBOTS]
+    lim = np.asarray(FOLDER_LIMITS)
+    within = all(np.all(p <= lim * 1.01 + 1e-3) for p in peaks)
+    reached = all(p[0] >= 0.9 * lim[0] for p in peaks)
+    shown = "; ".join("%s max |vx| %.3f, |vy| %.3f, |wz| %.3f" % ((r,) + tuple(p))
+                      for r, p in zip(ROBOTS, peaks))
+    checks = [Check("folder's limits", within, "CHAMP input " + shown,
+                    "|vx| <= %.2f, |vy| <= %.2f, |wz| <= %.2f (the folder's; shipped 0.50, "
+                    "0.25, 0.50)" % tuple(lim)),
+              Check("driven at them", reached, "CHAMP input " + shown,
+                    "|vx| >= %.2f on both (the request, %.2f, clamped to the folder's limit)"
+                    % (0.9 * lim[0], FOLDER_REQUEST)),
+              no_stop_check(m), error_check(m), crash_check(m)]
+    return checks, m
+
+
 def run_operator_stop(t: Trial):
     """The operator's e-stop (/team/stop) mid-transport: the coupled STOP, both robots zeroed,
     the goal ended with the reason; clear_stop releases it."""
@@ -700,6 +772,10 @@ def _cases() -> List[Case]:
              "no STOP latched during teleop; hand-back moves on (replans) <= 5 s, without "
              "clear_stop",
              run_teleop_takeover),
+        Case("calibration_folder", "side_by_side", "launched with calibration_dir:= a copy of "
+             "calibration/ with both robots' limits at (0.30, 0.15, 0.30); the operator asks "
+             "0.60 m/s for 4 s", "CHAMP's inputs within the folder's limits and at them; no "
+             "STOP, no crash", run_calibration_folder),
         Case("teleop_no_deadman", "in_line", "go1_b/cmd_vel/teleop vy 0.25 m/s for 3 s without "
              "the deadman", "ignored: mux stays auto, no STOP, the team moves on",
              run_teleop_no_deadman),

@@ -263,6 +263,7 @@ class Trial:
         self.t_launch = self.t_transport = None  # type: Optional[float]
         self.map_pub = None
         self.require_clean_shutdown = False
+        self.launch_args = []  # type: List[str]   # more roslaunch args (name:=value) for the case
 
     def event(self, text: str) -> float:
         t = time.time()
@@ -304,7 +305,7 @@ class Trial:
             self.publish_map(self.map_message())
         args = ["roslaunch", "cqtd_ros1", "sim.launch", "task_file:=" + self.task_file,
                 "log_dir:=" + self.workdir, "trial_id:=trial", "planner:=" + self.planner,
-                "map_from_topic:=%s" % str(map_from_topic).lower()]
+                "map_from_topic:=%s" % str(map_from_topic).lower()] + list(self.launch_args)
         self.t_launch = time.time()
         self.procs["roslaunch"] = subprocess.Popen(
             args, env=self.env, stdout=open(self.launch_log, "w"), stderr=subprocess.STDOUT,
