@@ -3,6 +3,7 @@ GridMap topic, the shared progress clock, and bad input (goal off the map, all-N
 
 import math
 import os
+import re
 
 import actionlib
 import numpy as np
@@ -98,6 +99,9 @@ def test_plans_follows_the_clock_and_succeeds(ros_master, geom, map_file):
         client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
         wait_for(lambda: plans.last is not None, 20.0, "a plan")
         assert plans.last.planner == "cqtd"
+        # the plan says what made it (cqtd.planning.base.plan_source of its info)
+        assert re.match(r"made by: (sample|route|repair|astar)", plans.last.message), \
+            plans.last.message
         plan = msg_to_plan(plans.last)
         task = Task(START, GOAL + (float("nan"),), (START[2] + math.pi / 2,) * 2)
         assert check_plan(flat_map(), geom, task, plan).valid
@@ -218,6 +222,7 @@ def test_a_missing_model_is_reported_and_astar_plans_instead(ros_master, geom, m
         client.send_goal(TransportGoal(payload_goal=Pose2D(GOAL[0], GOAL[1], 0.0), any_yaw=True))
         wait_for(lambda: plans.last is not None, 20.0, "a plan (from astar)")
         assert plans.last.planner == "astar"
+        assert plans.last.message == "", "astar does not say more than its name"
         assert proc.poll() is None, "the node keeps running"
     finally:
         if client is not None:

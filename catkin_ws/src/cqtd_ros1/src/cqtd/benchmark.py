@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any, Callable, Dict, List, Optional, Sequence,
 from cqtd.calibration import TeamGeometry
 from cqtd.checking.checker import check_plan
 from cqtd.io.task_file import Task
-from cqtd.planning.base import Planner
+from cqtd.planning.base import Planner, plan_source
 from cqtd.terrain.elevation_map import ElevationMap
 from cqtd.terrain.generator import TerrainConfig, TerrainGenerationError, generate_tasks
 
@@ -381,22 +381,8 @@ def summarise(result: BenchmarkResult, time_budget_s: float) -> Dict[str, Dict[s
 
 
 def _source(row: Row) -> str:
-    """What produced a valid plan, from its ``info``: ``source`` (the cqtd planner's sample,
-    route, repair or astar), with "with 0.10 m margin" (``fallback_margin_m``; "with margin"
-    where older rows lack it) or "without margin" when ``fallback_margin`` says which search
-    found it; "" when the planner does not say."""
-    info = _info(row)
-    if not info.get("source"):
-        return ""
-    label = str(info["source"])
-    if "fallback_margin" in info:
-        if not info["fallback_margin"]:
-            label += " without margin"
-        elif "fallback_margin_m" in info:
-            label += " with %.2f m margin" % float(info["fallback_margin_m"])
-        else:
-            label += " with margin"
-    return label
+    """What produced a valid plan (``plan_source`` of its ``info``)."""
+    return plan_source(_info(row))
 
 
 def by_source(result: BenchmarkResult) -> Dict[str, Dict[str, Dict[str, float]]]:

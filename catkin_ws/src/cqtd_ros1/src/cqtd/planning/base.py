@@ -61,6 +61,25 @@ class PlanResult:
     info: Dict[str, Any] = field(default_factory=dict)
 
 
+def plan_source(info: Dict[str, Any]) -> str:
+    """What produced a plan, from its ``PlanResult.info``: ``source`` (the cqtd planner's
+    "sample", "route", "repair" or "astar"), with "with 0.10 m margin"
+    (``fallback_margin_m``; "with margin" where older results lack it) or "without margin"
+    when ``fallback_margin`` says which search found it; "" when the planner does not say.
+    The benchmark's tables and the plan message on the robots use it."""
+    if not info.get("source"):
+        return ""
+    label = str(info["source"])
+    if "fallback_margin" in info:
+        if not info["fallback_margin"]:
+            label += " without margin"
+        elif "fallback_margin_m" in info:
+            label += " with %.2f m margin" % float(info["fallback_margin_m"])
+        else:
+            label += " with margin"
+    return label
+
+
 @runtime_checkable
 class Planner(Protocol):
     """A team planner. Construct it once (model loading is not planning time), then call
