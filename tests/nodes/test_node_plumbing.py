@@ -199,3 +199,31 @@ def test_a_node_given_a_deprecated_key_runs_and_logs_the_new_name(ros_master):
     assert warned, "no deprecation warning on /rosout"
     # the key was accepted (an unknown key stops the node at start-up) and named
     assert "renamed 'pose_stale_s'" in warned[0].msg and "/dk_team/team_teleop" in warned[0].msg
+
+
+def test_an_action_servers_status_timer_ends_quietly_once_rospy_shuts_down(ros_master,
+                                                                         monkeypatch):
+    """actionlib's status timer publishing to a topic rospy has closed: quiet while rospy shuts
+    down (quiet_action_server), an error otherwise; without the wrapper it raises then too."""
+    import actionlib
+    import rospy
+
+    from cqtd_ros1.msg import TransportAction
+    from cqtd_ros1.node import quiet_action_server
+
+    quiet = quiet_action_server(actionlib.SimpleActionServer(
+        "/t_plumbing_quiet/transport", TransportAction, auto_start=False))
+    plain = actionlib.SimpleActionServer("/t_plumbing_plain/transport", TransportAction,
+                                         auto_start=False)
+    for server in (quiet, plain):
+        server.start()
+        server.action_server.status_timer.shutdown()    # the ticks are called here instead
+        server.action_server.status_pub.impl.close()    # closed under it, as at shutdown
+    with pytest.raises(rospy.ROSException, match="closed topic"):
+        quiet.action_server.publish_status_async(None)  # not shutting down: a real error
+    monkeypatch.setattr(rospy.core, "is_shutdown_requested", lambda: True)
+    quiet.action_server.publish_status_async(None)      # shutting down: quiet
+    with pytest.raises(rospy.ROSException, match="closed topic"):
+        plain.action_server.publish_status_async(None)
+    with pytest.raises(ValueError, match="before start"):
+        quiet_action_server(plain)

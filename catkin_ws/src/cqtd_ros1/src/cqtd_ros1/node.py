@@ -61,6 +61,19 @@ def loop_timer(period: float, callback: Callable[[rospy.timer.TimerEvent], None]
     return rospy.Timer(rospy.Duration(period), quiet_at_shutdown(callback), reset=reset)
 
 
+def quiet_action_server(server: Any) -> Any:
+    """An actionlib ``SimpleActionServer`` (or ``ActionServer``) not yet started, its status
+    timer's callback made ``quiet_at_shutdown``: actionlib publishes the goals' status from a
+    ``rospy.Timer`` of its own, and a tick while rospy closed the topics printed "publish() to
+    a closed topic" from team_planner at 2 of 31 chaos shutdowns. Returns ``server``."""
+    srv = getattr(server, "action_server", server)
+    if getattr(srv, "started", False):
+        raise ValueError("quiet_action_server: the server is started already (its timer holds "
+                         "the callback): call it before start()")
+    srv.publish_status_async = quiet_at_shutdown(srv.publish_status_async)
+    return server
+
+
 class Diagnostics:
     """Publishes this node's status on /diagnostics every ``period`` s from ``report()``.
 
