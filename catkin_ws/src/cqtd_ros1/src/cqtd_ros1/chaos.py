@@ -340,7 +340,8 @@ def calibration_folder(workdir: str, limits: Sequence[float] = FOLDER_LIMITS) ->
         with open(path, "w") as f:
             yaml.safe_dump(cal, f, sort_keys=False)
     got = TeamGeometry.load(folder).velocity_limits
-    assert np.allclose(got, [limits, limits]), got
+    if not np.allclose(got, [limits, limits]):
+        raise CaseError("%s: loads with limits %s, not %s" % (folder, got.tolist(), limits))
     return folder
 
 
@@ -378,7 +379,8 @@ def run_calibration_folder(t: Trial):
     checks = [Check("folder's limits", within, "CHAMP input " + shown,
                     "|vx| <= %.2f, |vy| <= %.2f, |wz| <= %.2f (the folder's; shipped 0.50, "
                     "0.25, 0.50)" % tuple(lim)),
-              Check("driven at them", reached, "CHAMP input " + shown,
+              Check("driven at them", reached, "slower robot's max |vx| %.3f"
+                    % min(p[0] for p in peaks),
                     "|vx| >= %.2f on both (the request, %.2f, clamped to the folder's limit)"
                     % (0.9 * lim[0], FOLDER_REQUEST)),
               no_stop_check(m), error_check(m), crash_check(m)]
