@@ -180,6 +180,34 @@ def test_another_config_in_the_same_folder_is_refused(built):
         build_dataset(d1, other, workers=1, progress=False)
 
 
+def test_more_maps_grow_a_dataset_into_the_one_built_at_that_size(tmp_path):
+    """--maps raised on a folder whose shards are whole continues it: the first shards stay
+    untouched, and the grown folder holds the same shards as one built at the larger size.
+    Fewer maps, or growing from a partial last shard, is refused."""
+    small = DatasetConfig(**dict(TINY, n_maps=2))          # one whole shard (2 maps a shard)
+    grown, fresh = str(tmp_path / "grown"), str(tmp_path / "fresh")
+    build_dataset(grown, small, workers=1, progress=False)
+    first = os.path.join(grown, "shard_7_0.npz")
+    before = os.stat(first).st_mtime_ns
+    big = DatasetConfig(**dict(TINY, n_maps=4))
+    m = build_dataset(grown, big, workers=1, progress=False)
+    assert m["config"]["n_maps"] == 4 and m["runs"][-1]["maps"] == 2
+    assert os.stat(first).st_mtime_ns == before
+    build_dataset(fresh, big, workers=1, progress=False)
+    (mg, g), (mf, f) = _shards(grown), _shards(fresh)
+    assert sorted(g) == sorted(f) == ["shard_7_0.npz", "shard_7_1.npz"]
+    for name in f:
+        for key in f[name]:
+            np.testing.assert_array_equal(g[name][key], f[name][key], err_msg=key)
+    assert mg["totals"] == mf["totals"]
+    with pytest.raises(DatasetError, match="would not continue"):
+        build_dataset(grown, small, workers=1, progress=False)
+    partial = str(tmp_path / "partial")                    # 3 maps: shard 1 holds one
+    build_dataset(partial, DatasetConfig(**TINY), workers=1, progress=False)
+    with pytest.raises(DatasetError, match="partial"):
+        build_dataset(partial, big, workers=1, progress=False)
+
+
 def test_config_is_strict():
     with pytest.raises(ValidationError):
         DatasetConfig(**dict(TINY, terrain={"no_such_field": 1.0}))

@@ -532,6 +532,28 @@ def _stored_key(manifest: Dict[str, Any], config: DatasetConfig) -> Any:
         return manifest["config"]
 
 
+def _check_resumable(out_dir: str, manifest: Dict[str, Any], config: DatasetConfig) -> None:
+    """Refuse (DatasetError) a folder whose samples ``config`` would not continue: another
+    config, or fewer maps. More maps grow it, when its last shard is whole (``n_maps`` was a
+    multiple of ``maps_per_shard``): every shard it holds is then the same shard in the
+    larger dataset."""
+    stored = _stored_key(manifest, config)
+    key = config.sample_key()
+    if not isinstance(stored, dict) or dict(stored, n_maps=key["n_maps"]) != key:
+        raise DatasetError("%s holds a dataset of another config; use a new folder (its config:"
+                           " %s)" % (out_dir, json.dumps(manifest["config"], sort_keys=True)))
+    had = int(stored["n_maps"])
+    if config.n_maps < had:
+        raise DatasetError("%s holds %d maps' dataset; --maps %d would not continue it (more "
+                           "maps grow it; fewer: use a new folder)" % (out_dir, had,
+                                                                      config.n_maps))
+    if config.n_maps > had and had % config.maps_per_shard:
+        raise DatasetError("%s: its last shard is partial (%d maps, %d a shard), so it cannot "
+                           "grow to %d maps; use a new folder" % (out_dir, had,
+                                                                config.maps_per_shard,
+                                                                config.n_maps))
+
+
 def _totals(shards: List[Dict[str, Any]]) -> Dict[str, Any]:
     keys = ("samples", "train", "validation", "maps", "tasks", "planned", "valid", "margin",
             "timed_out", "budget_hits", "generation_failed")
@@ -553,9 +575,9 @@ def build_dataset(out_dir: str, config: DatasetConfig, workers: Optional[int] = 
     manifest = read_manifest(out_dir)
     if manifest is None:
         manifest = _new_manifest(config)
-    elif _stored_key(manifest, config) != config.sample_key():
-        raise DatasetError("%s holds a dataset of another config; use a new folder (its config:"
-                           " %s)" % (out_dir, json.dumps(manifest["config"], sort_keys=True)))
+    else:
+        _check_resumable(out_dir, manifest, config)
+        manifest["config"]["n_maps"] = config.n_maps
     done = {s["index"] for s in manifest["shards"]
             if os.path.isfile(os.path.join(out_dir, s["file"]))}
     manifest["shards"] = [s for s in manifest["shards"] if s["index"] in done]
