@@ -236,8 +236,12 @@ def test_bag_replay(ros_master, tmp_path, case):
                                       if lv > 0 for r in m.split("; ")})) or "none"))
     print("%s: %s" % (case, measured))
     ROWS.append((case, spec.fault, spec.expected, measured))
-    assert pos <= spec.position_tolerance * truth.distance, (pos, truth.distance)
-    assert yaw <= spec.yaw_tolerance
+    # a failure says what the filter saw (a CI run's logs are gone with its machine)
+    seen = "; ".join("%s %s" % (k, v) for k, v in sorted(d.items()) if any(
+        w in k for w in ("late", "future", "uninitialised", "replayed", "bias", "accepted",
+                         "partial", "clock")))
+    assert pos <= spec.position_tolerance * truth.distance, (pos, truth.distance, seen)
+    assert yaw <= spec.yaw_tolerance, (yaw, seen)
     spec.check(d, statuses)
     if spec.detect is not None:
         assert min(stamps) - 100.0 - spec.detect[0] <= spec.detect[2]
