@@ -331,3 +331,19 @@ def test_code_revision_reads_a_checkout_and_a_worktree(tmp_path):
     assert code_revision(str(tmp_path / "repo")) == head
     assert code_revision(str(tmp_path / "wt")) != head
     assert code_revision(str(tmp_path)) is None          # pytest's tmp folder: no repository
+
+
+def test_concat_consuming_matches_concatenate_and_frees_the_parts():
+    from cqtd.learning.dataset import concat_consuming
+
+    rng = np.random.default_rng(3)
+    parts = [{"a": rng.normal(size=(n, 2, 3)).astype(np.float32),
+              "b": np.arange(n, dtype=np.int16)} for n in (4, 0, 7)]
+    want = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    got = concat_consuming(parts)
+    assert set(got) == set(want)
+    for k in want:
+        assert got[k].dtype == want[k].dtype and np.array_equal(got[k], want[k])
+    assert parts == [{}, {}, {}]                        # each array dropped once copied
+    with pytest.raises(ValueError, match="shape"):
+        concat_consuming([{"a": np.zeros((1, 2))}, {"a": np.zeros((1, 3))}])

@@ -365,6 +365,27 @@ def test_normalizer_height_handles_unknown_cells():
     assert abs(h[:, 0].mean()) < 0.05
 
 
+def test_normalizer_height_in_blocks_and_in_place(monkeypatch):
+    """Blocks and in-place writing change no value: the same windows as one whole-array pass,
+    a copy by default, the caller's float32 array itself with inplace."""
+    import cqtd.learning.normalizer as normalizer_module
+
+    data = samples()
+    norm = Normalizer.fit(data, TINY.channel_names)
+    height = np.repeat(data["height"], 7, axis=0)        # 7 x the samples: several blocks
+    whole = norm.normalize_height(height)
+    monkeypatch.setattr(normalizer_module, "_HEIGHT_BLOCK", 3)
+    blocks = norm.normalize_height(height)
+    assert np.array_equal(blocks, whole) and blocks is not height
+    assert not np.array_equal(height, whole, equal_nan=True)   # the input is untouched
+    mine = height.copy()
+    out = norm.normalize_height(mine, inplace=True)
+    assert np.shares_memory(out, mine) and np.array_equal(mine, whole)
+    again = norm.normalize_samples(dict(data, height=data["height"].astype(np.float64)),
+                                   inplace=True)       # not float32: a copy all the same
+    assert np.array_equal(again["height"], norm.normalize_height(data["height"]))
+
+
 def test_normalizer_rejects_bad_json():
     norm = Normalizer.fit(samples(), TINY.channel_names)
     d = norm.to_dict()

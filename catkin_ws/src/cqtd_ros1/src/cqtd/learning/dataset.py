@@ -731,7 +731,31 @@ def load_shards(out_dir: str, split: str = "train",
         parts = list(pool.imap(_read_shard, jobs))
     if not parts:
         return _empty_samples(cfg)
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    return concat_consuming(parts)
+
+
+def concat_consuming(parts: List[Dict[str, np.ndarray]]) -> Dict[str, np.ndarray]:
+    """The arrays of ``parts`` (dicts with the same keys) concatenated key by key, as
+    ``np.concatenate`` would, each part's array dropped from its dict once copied. The output
+    is allocated empty (its pages are only taken as they are written), so the peak stays near
+    the parts' own size plus one part's array instead of twice the lot: a training set's
+    height windows are gigabytes."""
+    out = {}
+    for k in list(parts[0]):
+        first = parts[0][k]
+        n = sum(len(p[k]) for p in parts)
+        dst = np.empty((n,) + first.shape[1:], dtype=np.result_type(*(p[k] for p in parts)))
+        a = 0
+        for p in parts:
+            src = p.pop(k)
+            if src.shape[1:] != first.shape[1:]:
+                raise ValueError("%s: parts of shape %s and %s" % (k, first.shape[1:],
+                                                                   src.shape[1:]))
+            dst[a:a + len(src)] = src
+            a += len(src)
+            del src
+        out[k] = dst
+    return out
 
 
 def _read_shard(job: Tuple[str, str, str]) -> Dict[str, np.ndarray]:

@@ -21,6 +21,9 @@ import numpy as np
 
 from cqtd.io.atomic import write_text_atomic
 
+#: Samples per block when height windows are normalised (bounds the temporaries).
+_HEIGHT_BLOCK = 4096
+
 #: Bumped when the JSON layout changes.
 FORMAT = "cqtd-normalizer/1"
 MODES = ("minmax", "meanstd")
@@ -117,16 +120,24 @@ class Normalizer:
         """(..., C) normalised trajectory -> raw (m, cos/sin) (numpy or torch)."""
         return self.traj.unnormalize(traj)
 
-    def normalize_height(self, height: np.ndarray) -> np.ndarray:
-        """(N, 2, W, W) elevation (m, NaN unknown) + unknown mask -> normalised, finite, float32."""
-        height = np.array(height, dtype=np.float32)
-        elev = (height[:, 0] - self.height.offset[0]) / self.height.scale[0]
-        unknown = ~np.isfinite(elev)
-        if height.shape[1] > 1:
-            unknown |= height[:, 1] > 0.5
-        height[:, 0] = np.where(unknown, 0.0, elev)
-        if height.shape[1] > 1:
-            height[:, 1] = unknown.astype(np.float32)
+    def normalize_height(self, height: np.ndarray, inplace: bool = False) -> np.ndarray:
+        """(N, 2, W, W) elevation (m, NaN unknown) + unknown mask -> normalised, finite, float32.
+
+        A float32 copy of ``height`` (with ``inplace``, a float32 ``height`` itself, overwritten
+        and returned), normalised in blocks of ``_HEIGHT_BLOCK`` samples: a training set's
+        windows are gigabytes (8 GB for the families and plain datasets together), and
+        whole-array temporaries would need as much again."""
+        height = np.asarray(height, dtype=np.float32) if inplace \
+            else np.array(height, dtype=np.float32)
+        for a in range(0, len(height), _HEIGHT_BLOCK):
+            block = height[a:a + _HEIGHT_BLOCK]   # a view: written in place
+            elev = (block[:, 0] - self.height.offset[0]) / self.height.scale[0]
+            unknown = ~np.isfinite(elev)
+            if block.shape[1] > 1:
+                unknown |= block[:, 1] > 0.5
+            block[:, 0] = np.where(unknown, 0.0, elev)
+            if block.shape[1] > 1:
+                block[:, 1] = unknown.astype(np.float32)
         return height
 
     def normalize_pose(self, pose: np.ndarray) -> np.ndarray:
@@ -137,14 +148,18 @@ class Normalizer:
         return pose
 
     def normalize_condition(self, height: np.ndarray, start: np.ndarray,
-                            goal: np.ndarray) -> Dict[str, np.ndarray]:
-        """The model's condition c, normalised: {"height", "start", "goal"} float32 arrays."""
-        return {"height": self.normalize_height(height), "start": self.normalize_pose(start),
-                "goal": self.normalize_pose(goal)}
+                            goal: np.ndarray, inplace: bool = False) -> Dict[str, np.ndarray]:
+        """The model's condition c, normalised: {"height", "start", "goal"} float32 arrays
+        (``inplace``: the height windows as ``normalize_height`` with it)."""
+        return {"height": self.normalize_height(height, inplace),
+                "start": self.normalize_pose(start), "goal": self.normalize_pose(goal)}
 
-    def normalize_samples(self, samples: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
-        """Training samples {"height", "start", "goal", "traj"} -> normalised float32 copies."""
-        out = self.normalize_condition(samples["height"], samples["start"], samples["goal"])
+    def normalize_samples(self, samples: Dict[str, np.ndarray], inplace: bool = False
+                          ) -> Dict[str, np.ndarray]:
+        """Training samples {"height", "start", "goal", "traj"} -> normalised float32 copies
+        (``inplace``: a float32 "height" overwritten instead of copied, the largest array)."""
+        out = self.normalize_condition(samples["height"], samples["start"], samples["goal"],
+                                       inplace)
         out["traj"] = np.asarray(self.normalize_traj(np.asarray(samples["traj"], np.float32)),
                                  dtype=np.float32)
         return out
