@@ -246,6 +246,14 @@ def test_cli_init_from_takes_the_checkpoints_architecture(trained, tmp_path, mon
     assert train_module.main(args) == 0
     ckpt = load_checkpoint(os.path.join(out, "model"))
     assert ckpt.config.model == TINY and ckpt.config.training["init_from"] == result.checkpoint_dir
+    # --resume alone goes on with the run's own architecture (not the defaults, which the
+    # saved state would refuse as "another model"), and keeps its init-from record
+    resumed = args[:args.index("--steps")] + ["--steps", "5", "--batch", "8", "--no-progress",
+                                              "--resume"]
+    assert train_module.main(resumed) == 0, capsys.readouterr().err
+    ckpt = load_checkpoint(os.path.join(out, "model"))
+    assert ckpt.config.model == TINY and ckpt.config.training["init_from"] == result.checkpoint_dir
+    assert "steps: 5 (this run from step 3)" in ckpt.card
     assert train_module.main(["--data", str(tmp_path), "--out", str(tmp_path / "r2"),
                               "--init-from", str(tmp_path / "nothing")]) == 2
     assert "init-from:" in capsys.readouterr().err

@@ -760,11 +760,17 @@ def main(argv: Optional[List[str]] = None) -> int:
         val_samples = _load_splits(args.data, "validation")
         if len(val_samples["traj"]) == 0:
             val_samples = None  # no validation maps: no validation loss
-        if args.init_from:
+        # the architecture to build: the init-from model's, or on a resume without it the
+        # run's own (its saved model folder), not the defaults: a resumed fine-tune of another
+        # architecture would be refused as "trained with another model"
+        own = os.path.join(args.out, MODEL_DIR)
+        arch_from = args.init_from or (own if args.resume and os.path.isdir(own) else None)
+        if arch_from:
             try:
-                initial = read_config(args.init_from)
+                initial = read_config(arch_from)
             except CheckpointError as err:
-                raise TrainError("init-from: %s" % err) from err
+                raise TrainError("%s: %s" % ("init-from" if args.init_from else "resume", err))\
+                    from err
             base["model"] = dict(json.loads(initial.model.model_dump_json()),
                                  **base.get("model", {}))
             base.setdefault("schedule", json.loads(initial.schedule.model_dump_json()))
