@@ -187,6 +187,52 @@ def test_mirror_trains_on_every_sample_and_its_mirror(tmp_path):
             "channel_names": names})}), data, None, str(tmp_path / "odd"), progress=False)
 
 
+def test_batch_mirror_is_the_copy_mirror_of_the_drawn_samples():
+    """mirror_mode "batch": a mirrored sample of a normalised batch is the normalised mirror
+    image (trajectory.mirror_samples) of the raw sample; the others are left as they were."""
+    from cqtd.learning.normalizer import Normalizer
+    from cqtd.learning.trajectory import mirror_samples
+    data = straight_lines(32, seed=4)
+    names = TINY.channel_names
+    norm = Normalizer.fit(data, names, "minmax")
+    batch = {k: torch.from_numpy(v) for k, v in norm.normalize_samples(data).items()}
+    mirror = train_module.BatchMirror(norm, names)
+    expected = {k: torch.from_numpy(np.asarray(v, np.float32)) for k, v in norm.normalize_samples(
+        mirror_samples(data, names)).items()}
+    whole = mirror.mirrored(batch)
+    for k in train_module.KEYS:
+        torch.testing.assert_close(whole[k], expected[k], atol=1e-5, rtol=1e-5)
+    # the pose normaliser's inverse is exact
+    np.testing.assert_allclose(norm.unnormalize_pose(norm.normalize_pose(data["goal"])),
+                               data["goal"], atol=1e-5)
+    gen = torch.Generator().manual_seed(3)
+    flip = torch.rand(32, generator=torch.Generator().manual_seed(3)) < 0.5
+    assert 0 < int(flip.sum()) < 32
+    some = mirror(batch, gen)
+    for k in train_module.KEYS:
+        torch.testing.assert_close(some[k][flip], expected[k][flip], atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(some[k][~flip], batch[k][~flip])
+    assert not torch.equal(some["traj"], batch["traj"])   # the batch given is not written
+
+
+def test_mirror_in_batches_trains_without_a_copy(tmp_path):
+    data = straight_lines(12, seed=2)
+    cfg = config(steps=3, batch_size=12, val_every=1000, mirror=True, mirror_mode="batch")
+    res = train(cfg, data, None, str(tmp_path / "batch"), progress=False)
+    ckpt = load_checkpoint(res.checkpoint_dir)
+    assert "training samples: 12" in ckpt.card and "probability 1/2" in ckpt.card
+    # the normaliser is fitted on the samples and their mirror images, as with "copy"
+    assert abs(ckpt.normalizer.traj.offset[0]) < 1e-6
+    copy_res = train(cfg.model_copy(update={"mirror_mode": "copy", "batch_size": 24}), data,
+                     None, str(tmp_path / "copy"), progress=False)
+    assert load_checkpoint(copy_res.checkpoint_dir).normalizer.to_dict() == \
+        ckpt.normalizer.to_dict()
+    with pytest.raises(TrainError, match="mirror: cannot mirror channels"):
+        names = ["x", "y", "cos_psi", "sin_psi", "cos_h1", "sin_h1", "cos_h2", "yaw_rate"]
+        train(cfg.model_copy(update={"model": TINY.model_copy(update={
+            "channel_names": names})}), data, None, str(tmp_path / "odd"), progress=False)
+
+
 def test_init_from_starts_from_the_checkpoint_and_keeps_its_normaliser(trained, tmp_path):
     result, _ = trained
     short = dict(steps=20, batch_size=8, checkpoint_every=10, val_every=1000)

@@ -147,6 +147,13 @@ class Normalizer:
             pose[:, col] = (pose[:, col] - self.traj.offset[ch]) / self.traj.scale[ch]
         return pose
 
+    def unnormalize_pose(self, pose: np.ndarray) -> np.ndarray:
+        """The inverse of ``normalize_pose``: (N, 3) or (N, 4) normalised -> raw (m, rad)."""
+        pose = np.array(pose, dtype=np.float32)
+        for col, ch in enumerate(self.position_channels):
+            pose[:, col] = pose[:, col] * self.traj.scale[ch] + self.traj.offset[ch]
+        return pose
+
     def normalize_condition(self, height: np.ndarray, start: np.ndarray,
                             goal: np.ndarray, inplace: bool = False) -> Dict[str, np.ndarray]:
         """The model's condition c, normalised: {"height", "start", "goal"} float32 arrays

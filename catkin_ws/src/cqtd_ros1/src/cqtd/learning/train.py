@@ -23,7 +23,10 @@ optimiser and the step count start afresh, and its model, schedule and height wi
 the run's.
 
 Several dataset folders train together (``--data`` repeated, one height window), and
-``TrainConfig.mirror`` adds every training sample's mirror image (``trajectory.mirror_samples``).
+``TrainConfig.mirror`` adds every training sample's mirror image (``trajectory.mirror_samples``):
+``mirror_mode`` "copy" appends the mirrored copies to the data (twice the memory), "batch"
+mirrors each drawn sample with probability 1/2 instead (``BatchMirror``: no copy, for data sets
+that fill the machine's memory once already).
 
 ``distill_to`` (``--distill-to N``, with ``init_from``) trains the other way round: the
 init-from model is the frozen teacher and the run's model learns to do in one DDIM step what
@@ -95,6 +98,11 @@ class TrainConfig(StrictModel):
     mirror: bool = Field(False, description="also train on every training sample mirrored "
                                             "(x -> -x, the robots' roles swapped; "
                                             "trajectory.mirror_samples)")
+    mirror_mode: Literal["copy", "batch"] = Field(
+        "copy", description="with mirror: 'copy' appends every sample's mirror image to the "
+                            "data (twice the memory); 'batch' mirrors each sample of every "
+                            "batch with probability 1/2 (no copy; the same data in "
+                            "expectation, another random stream)")
     distill_to: int = Field(0, ge=0, le=500,
                             description="0: train on Eq. 1; N >= 2: progressive distillation "
                                         "-- the init-from model's 2N-step DDIM sampler "
@@ -206,6 +214,53 @@ def distillation_loss(model, teacher, schedule: DiffusionSchedule, teacher_steps
     return F.mse_loss(one[free], x_end[free])
 
 
+class BatchMirror:
+    """Mirrors a share of a normalised training batch (``trajectory.mirror_samples``'s
+    reflection, x -> -x with the robots' roles swapped), for ``mirror_mode`` "batch".
+
+    The reflection is taken in raw units (m, rad): trajectory and poses are unnormalised,
+    mirrored and normalised again; the normalised height window is mirrored as it is (its
+    normalisation is per cell and commutes with reversing the columns)."""
+
+    def __init__(self, normalizer: Normalizer, channel_names: Sequence[str]) -> None:
+        self.normalizer = normalizer
+        self.channel_names = list(channel_names)
+        c = len(self.channel_names)   # unknown channels: ValueError now, not at step 0
+        mirror_samples({"height": np.zeros((0, 2, 1, 1)), "start": np.zeros((0, 3)),
+                        "goal": np.zeros((0, 4)), "traj": np.zeros((0, 1, c))},
+                       self.channel_names)
+
+    def _raw(self, batch: Dict[str, torch.Tensor]) -> Dict[str, np.ndarray]:
+        n = self.normalizer
+        return {"height": batch["height"].cpu().numpy(),
+                "start": n.unnormalize_pose(batch["start"].cpu().numpy()),
+                "goal": n.unnormalize_pose(batch["goal"].cpu().numpy()),
+                "traj": np.asarray(n.unnormalize_traj(batch["traj"].cpu().numpy()), np.float32)}
+
+    def mirrored(self, batch: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
+        """The whole batch mirrored (a new dict of tensors on the batch's device)."""
+        n = self.normalizer
+        m = mirror_samples(self._raw(batch), self.channel_names)
+        out = {"height": m["height"], "start": n.normalize_pose(m["start"]),
+               "goal": n.normalize_pose(m["goal"]),
+               "traj": np.asarray(n.normalize_traj(m["traj"]), np.float32)}
+        return {k: torch.from_numpy(np.ascontiguousarray(v, dtype=np.float32)).to(batch[k].device)
+                for k, v in out.items()}
+
+    def __call__(self, batch: Dict[str, torch.Tensor],
+                 generator: torch.Generator) -> Dict[str, torch.Tensor]:
+        """The batch with each sample mirrored with probability 1/2 (drawn from ``generator``)."""
+        flip = torch.rand(len(batch["traj"]), generator=generator) < 0.5
+        if not bool(flip.any()):
+            return batch
+        idx = torch.nonzero(flip).flatten()
+        part = self.mirrored({k: v[idx.to(v.device)] for k, v in batch.items()})
+        out = {k: v.clone() for k, v in batch.items()}
+        for k in KEYS:
+            out[k][idx.to(out[k].device)] = part[k]
+        return out
+
+
 @torch.no_grad()
 def _ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
     for e, p in zip(ema.parameters(), model.parameters()):
@@ -241,9 +296,12 @@ def _card(config: TrainConfig, counts, n_train: int, n_val: int, result: TrainRe
     m = config.model
     data = [
         "training samples: %d; validation samples: %d" % (n_train, n_val),
-        "augmentation: %s" % ("each training sample also mirrored (x -> -x, the robots' "
-                              "roles swapped): %d in all" % (2 * n_train) if config.mirror
-                              else "none"),
+        "augmentation: %s" % (
+            "none" if not config.mirror else
+            "each training sample also mirrored (x -> -x, the robots' roles swapped): %d in "
+            "all" % (2 * n_train) if config.mirror_mode == "copy" else
+            "each drawn sample mirrored (x -> -x, the robots' roles swapped) with "
+            "probability 1/2 (mirror_mode batch)"),
         "trajectory: L = %d states x C = %d channels (%s), local frame"
         % (m.horizon, m.channels, ", ".join(m.channel_names)),
         "height map: %d x %d cells over %.1f m, %d channels (elevation, unknown mask)"
@@ -438,7 +496,7 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
 
     n_train = _check_samples(train_samples, config.model, "training")
     n_val = _check_samples(val_samples, config.model, "validation") if val_samples else 0
-    if config.mirror:
+    if config.mirror and config.mirror_mode == "copy":
         try:
             mirrored = mirror_samples(train_samples, config.model.channel_names)
         except ValueError as err:
@@ -459,7 +517,14 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
         else None
     if state is None:
         normalizer = initial.normalizer if initial is not None else Normalizer.fit(
-            train_samples, config.model.channel_names, config.normalizer_mode)
+            _fit_view(config, train_samples), config.model.channel_names,
+            config.normalizer_mode)
+    mirror = None
+    if config.mirror and config.mirror_mode == "batch":
+        try:
+            mirror = BatchMirror(normalizer, config.model.channel_names)
+        except ValueError as err:
+            raise TrainError("mirror: %s" % err) from err
 
     torch.manual_seed(config.seed)
     model = TrajectoryDenoiser(config.model)
@@ -543,6 +608,8 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
             epoch_order, epoch_of_order = list(sampler), epoch
         idx = torch.tensor(epoch_order[pos * config.batch_size:(pos + 1) * config.batch_size])
         batch = {k: v[idx].to(device, non_blocking=True) for k, v in data.items()}
+        if mirror is not None:
+            batch = mirror(batch, gen)
         loss = loss_fn(net, batch, gen)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -590,6 +657,22 @@ def _train(config, train_samples, val_samples, out_dir, resume, progress, device
     bar.close()
     save(max(config.steps, start_step))
     return result
+
+
+def _fit_view(config: TrainConfig, samples: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
+    """What a fresh normaliser is fitted on: the samples, and with ``mirror_mode`` "batch"
+    their trajectories' mirror images too (the data the run trains on, as "copy" fits it; the
+    height windows' statistics do not change under the reflection)."""
+    if not (config.mirror and config.mirror_mode == "batch"):
+        return samples
+    try:
+        mirrored = mirror_samples({"height": samples["height"][:0], "start": samples["start"],
+                                   "goal": samples["goal"], "traj": samples["traj"]},
+                                  config.model.channel_names)
+    except ValueError as err:
+        raise TrainError("mirror: %s" % err) from err
+    return {"height": samples["height"],
+            "traj": np.concatenate([samples["traj"], mirrored["traj"]])}
 
 
 def _out_of_time(mine: bool, world: int, device) -> bool:
