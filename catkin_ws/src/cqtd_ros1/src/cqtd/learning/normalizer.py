@@ -155,18 +155,18 @@ class Normalizer:
         return pose
 
     def normalize_condition(self, height: np.ndarray, start: np.ndarray,
-                            goal: np.ndarray, inplace: bool = False) -> Dict[str, np.ndarray]:
-        """The model's condition c, normalised: {"height", "start", "goal"} float32 arrays
-        (``inplace``: the height windows as ``normalize_height`` with it)."""
-        return {"height": self.normalize_height(height, inplace),
+                            goal: np.ndarray) -> Dict[str, np.ndarray]:
+        """The model's condition c, normalised: {"height", "start", "goal"} float32 arrays."""
+        return {"height": self.normalize_height(height),
                 "start": self.normalize_pose(start), "goal": self.normalize_pose(goal)}
 
     def normalize_samples(self, samples: Dict[str, np.ndarray], inplace: bool = False
                           ) -> Dict[str, np.ndarray]:
         """Training samples {"height", "start", "goal", "traj"} -> normalised float32 copies
         (``inplace``: a float32 "height" overwritten instead of copied, the largest array)."""
-        out = self.normalize_condition(samples["height"], samples["start"], samples["goal"],
-                                       inplace)
+        out = {"height": self.normalize_height(samples["height"], inplace),
+               "start": self.normalize_pose(samples["start"]),
+               "goal": self.normalize_pose(samples["goal"])}
         out["traj"] = np.asarray(self.normalize_traj(np.asarray(samples["traj"], np.float32)),
                                  dtype=np.float32)
         return out
