@@ -62,7 +62,7 @@ from cqtd.learning.model_folder import (RunFolder, capture_rng, mean_or_na, mode
                                         restore_rng)
 from cqtd.learning.normalizer import Normalizer
 from cqtd.learning.schedule import DiffusionSchedule, ScheduleConfig, start_goal_pins
-from cqtd.learning.trajectory import mirror_samples
+from cqtd.learning.trajectory import mirror_samples, mirror_traj
 
 MODEL_DIR = "model"
 KEYS = ("height", "start", "goal", "traj")
@@ -225,10 +225,8 @@ class BatchMirror:
     def __init__(self, normalizer: Normalizer, channel_names: Sequence[str]) -> None:
         self.normalizer = normalizer
         self.channel_names = list(channel_names)
-        c = len(self.channel_names)   # unknown channels: ValueError now, not at step 0
-        mirror_samples({"height": np.zeros((0, 2, 1, 1)), "start": np.zeros((0, 3)),
-                        "goal": np.zeros((0, 4)), "traj": np.zeros((0, 1, c))},
-                       self.channel_names)
+        # unknown channels: ValueError now, not at step 0
+        mirror_traj(np.zeros((0, len(self.channel_names))), self.channel_names)
 
     def _raw(self, batch: Dict[str, torch.Tensor]) -> Dict[str, np.ndarray]:
         n = self.normalizer
@@ -666,13 +664,10 @@ def _fit_view(config: TrainConfig, samples: Dict[str, np.ndarray]) -> Dict[str, 
     if not (config.mirror and config.mirror_mode == "batch"):
         return samples
     try:
-        mirrored = mirror_samples({"height": samples["height"][:0], "start": samples["start"],
-                                   "goal": samples["goal"], "traj": samples["traj"]},
-                                  config.model.channel_names)
+        mirrored = mirror_traj(samples["traj"], config.model.channel_names)
     except ValueError as err:
         raise TrainError("mirror: %s" % err) from err
-    return {"height": samples["height"],
-            "traj": np.concatenate([samples["traj"], mirrored["traj"]])}
+    return {"height": samples["height"], "traj": np.concatenate([samples["traj"], mirrored])}
 
 
 def _out_of_time(mine: bool, world: int, device) -> bool:

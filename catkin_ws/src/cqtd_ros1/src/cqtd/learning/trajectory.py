@@ -22,7 +22,8 @@ Conversions:
 * ``height_window(emap, frame, window_m, cells, fill)``: the height-map condition H, sampled on a
   square grid of that frame.
 * ``mirror_samples(samples, channel_names)``: training samples reflected across the task
-  frame's y axis, the robots' roles swapped (an augmentation: the same start, another task).
+  frame's y axis, the robots' roles swapped (an augmentation: the same start, another task);
+  ``mirror_traj(traj, channel_names)`` the trajectories alone.
 """
 
 import math
@@ -254,6 +255,26 @@ _MIRRORED = {"x": ("x", -1.0), "y": ("y", 1.0), "cos_psi": ("cos_psi", 1.0),
              "cos_h2": ("cos_h1", -1.0), "sin_h2": ("sin_h1", 1.0)}
 
 
+def mirror_traj(traj: np.ndarray, channel_names: Sequence[str]) -> np.ndarray:
+    """(..., C) raw trajectories reflected as ``mirror_samples`` reflects them.
+
+    Raises:
+        ValueError: a channel this reflection does not know.
+    """
+    unknown = [n for n in channel_names if n not in _MIRRORED]
+    missing = [n for n in channel_names if _MIRRORED.get(n, (n,))[0] not in channel_names]
+    if unknown or missing:
+        raise ValueError("cannot mirror channels %s (unknown: %s, without their pair: %s)"
+                         % (list(channel_names), unknown, missing))
+    index = {n: i for i, n in enumerate(channel_names)}
+    traj = np.asarray(traj)
+    out = np.empty_like(traj)
+    for name, i in index.items():
+        src, sign = _MIRRORED[name]
+        out[..., i] = sign * traj[..., index[src]]
+    return out
+
+
 def mirror_samples(samples: Dict[str, np.ndarray], channel_names: Sequence[str]
                    ) -> Dict[str, np.ndarray]:
     """Training samples {"height" [N, M, W, W], "start" [N, 3], "goal" [N, 4], "traj" [N, L, C]}
@@ -270,17 +291,7 @@ def mirror_samples(samples: Dict[str, np.ndarray], channel_names: Sequence[str]
     Raises:
         ValueError: a channel this reflection does not know.
     """
-    unknown = [n for n in channel_names if n not in _MIRRORED]
-    missing = [n for n in channel_names if _MIRRORED.get(n, (n,))[0] not in channel_names]
-    if unknown or missing:
-        raise ValueError("cannot mirror channels %s (unknown: %s, without their pair: %s)"
-                         % (list(channel_names), unknown, missing))
-    index = {n: i for i, n in enumerate(channel_names)}
-    traj = np.asarray(samples["traj"])
-    out_traj = np.empty_like(traj)
-    for name, i in index.items():
-        src, sign = _MIRRORED[name]
-        out_traj[..., i] = sign * traj[..., index[src]]
+    out_traj = mirror_traj(samples["traj"], channel_names)
     pose_sign = np.array([-1.0, 1.0, -1.0], dtype=np.float32)
     goal = np.array(samples["goal"], copy=True)
     goal[:, :3] *= pose_sign
